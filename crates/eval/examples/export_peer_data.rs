@@ -6,9 +6,10 @@
 //! Everything is deterministic (fixed seeds); OUTDIR receives:
 //!
 //! * `images/*.png`: 1024×256 panoramas rendered from homesim's quick preset
-//!   (`almere4` images 0, 1 and 60, `spaan1` image 0), plus, when it is in
-//!   the repository, the `surf/extract_1024x256` criterion image
-//!   (`crates/features/tests/fixtures/bench/graf1_1024x256.png`).
+//!   (`almere4` images 0, 1 and 60, `spaan1` image 0), plus, when they are
+//!   in the repository, the images of the `surf/extract_1024x256` and
+//!   `surf/extract_1024x256_graf` criterion benchmarks
+//!   (`crates/features/tests/fixtures/bench/`).
 //! * `descriptors/*.f32`: raw little-endian f32, row-major `rows × 32`: our
 //!   default (`surf32`, upright) descriptors of `almere4_000` and
 //!   `almere4_001` (about 30 cm apart), and two seeded sets of exactly 500
@@ -44,6 +45,11 @@ use pose::{
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use serde_json::{Value, json};
+
+/// The images of the `surf/extract_1024x256*` criterion benchmarks, copied
+/// when they are in the repository (file stems under
+/// `crates/features/tests/fixtures/bench/`).
+const BENCH_FIXTURES: [&str; 2] = ["almere4_000_1024x256", "graf1_1024x256"];
 
 /// Rendered images: (run index, image index) into homesim's quick preset.
 const SHOTS: [(usize, usize); 4] = [(0, 0), (0, 1), (0, 60), (1, 0)];
@@ -181,12 +187,14 @@ fn images_and_descriptors(
             .with_context(|| path.display().to_string())?;
         files.push((name, path, true));
     }
-    let graf = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../features/tests/fixtures/bench/graf1_1024x256.png");
-    if graf.exists() {
-        let path = out.join("images/graf1_1024x256.png");
-        std::fs::copy(&graf, &path).with_context(|| graf.display().to_string())?;
-        files.push(("graf1_1024x256".to_string(), path, false));
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../features/tests/fixtures/bench");
+    for name in BENCH_FIXTURES {
+        let fixture = fixtures.join(format!("{name}.png"));
+        if fixture.exists() {
+            let path = out.join(format!("images/{name}.png"));
+            std::fs::copy(&fixture, &path).with_context(|| fixture.display().to_string())?;
+            files.push((name.to_string(), path, false));
+        }
     }
 
     let mut images = Vec::new();

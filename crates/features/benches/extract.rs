@@ -1,28 +1,35 @@
-//! Benchmark `surf/extract_1024x256`: one 1024×256 image, single thread.
+//! Benchmarks of extraction, one 1024×256 image, single thread, extracted as
+//! a wrapping panorama with the default configuration (upright `surf32`,
+//! threshold 0.0004, 4 octaves, initial step 1):
 //!
-//! The image is `tests/fixtures/bench/graf1_1024x256.png` (a photograph of a
-//! painted wall resized and cropped to panorama size; see the README next to
-//! it), extracted as a wrapping panorama with the default configuration
-//! (upright `surf32`, threshold 0.0004, 4 octaves, initial step 1).
+//! * `surf/extract_1024x256`: a rendered panorama
+//!   (`tests/fixtures/bench/almere4_000_1024x256.png`, 213 features);
+//! * `surf/extract_1024x256_graf`: a photograph of a painted wall cropped to
+//!   panorama size (`tests/fixtures/bench/graf1_1024x256.png`, about 1000
+//!   features), where the descriptors dominate.
+//!
+//! The README next to the images says where they come from;
 //! `scripts/bench_peers.py` times OpenCV's SIFT, ORB and AKAZE on the same
-//! file.
+//! files.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use features::{SurfConfig, extract, to_gray};
 
 fn bench(c: &mut Criterion) {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/fixtures/bench/graf1_1024x256.png"
-    );
-    let image = to_gray(&image::open(path).expect("the benchmark image is in the repository"))
-        .expect("an 8-bit grey PNG");
     let config = SurfConfig::default();
-    let n = extract(&image, &config, true).expect("valid config").len();
-    eprintln!("surf/extract_1024x256: {n} features per image");
-    c.bench_function("surf/extract_1024x256", |b| {
-        b.iter(|| extract(std::hint::black_box(&image), &config, true).expect("valid config"))
-    });
+    for (id, file) in [
+        ("surf/extract_1024x256", "almere4_000_1024x256.png"),
+        ("surf/extract_1024x256_graf", "graf1_1024x256.png"),
+    ] {
+        let path = format!("{}/tests/fixtures/bench/{file}", env!("CARGO_MANIFEST_DIR"));
+        let image = to_gray(&image::open(&path).expect("the benchmark image is in the repository"))
+            .expect("an 8-bit grey PNG");
+        let n = extract(&image, &config, true).expect("valid config").len();
+        eprintln!("{id}: {n} features per image");
+        c.bench_function(id, |b| {
+            b.iter(|| extract(std::hint::black_box(&image), &config, true).expect("valid config"))
+        });
+    }
 }
 
 criterion_group!(benches, bench);

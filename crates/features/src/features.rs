@@ -15,7 +15,8 @@ pub struct Keypoint {
     /// Detector scale s = 1.2 · L / 9 for the (interpolated) filter side L,
     /// pixels (the paper's convention; descriptor windows are 20s wide).
     /// Note: on a Gaussian blob of standard deviation σ_b the box filters
-    /// peak at s ≈ 0.7 σ_b, not at σ_b (see `tests/blobs.rs`).
+    /// peak at s ≈ 0.67 σ_b, not at σ_b: use [`Keypoint::blob_sigma_px`]
+    /// for the size of the structure found.
     pub scale: f32,
     /// Orientation, radians in image coordinates (x right, y down, so
     /// positive turns clockwise on screen), in (−π, π]; 0 for upright SURF.
@@ -27,6 +28,30 @@ pub struct Keypoint {
     /// bright background. Matching only needs to compare descriptors of
     /// keypoints with the same sign (Bay et al. 2008, §4.3).
     pub laplacian_positive: bool,
+}
+
+/// `s / σ_b` at which the paper's box-filter determinant peaks on a Gaussian
+/// blob of standard deviation σ_b, in the continuum limit of its filters.
+///
+/// A `Dxx` filter of side L = 3l is +1 on `[−3l/2, 3l/2] × [−l, l]` and −3
+/// more on the centre lobe `[−l/2, l/2] × [−l, l]`; at a round blob's centre
+/// `Dxx = Dyy` and `Dxy = 0`, so the area-normalised determinant is the square
+/// of `Dxx / L²`, proportional to
+/// `erf(u/√2) · (erf(3u/(2√2)) − 3 erf(u/(2√2))) / u²` with `u = l / σ_b`.
+/// Its maximum is at u = 1.6821, and s = 1.2 · L / 9 = 0.4 l, so the peak is
+/// at s = 0.6728 σ_b. The paper labels the 9 × 9 filter σ = 1.2, which
+/// matches the Gaussian it approximates in zero crossings, not in the blob
+/// size it answers to.
+pub const SCALE_PER_BLOB_SIGMA: f32 = 0.6728;
+
+impl Keypoint {
+    /// σ of the Gaussian blob this keypoint's scale answers to, pixels:
+    /// `scale / SCALE_PER_BLOB_SIGMA` (see [`SCALE_PER_BLOB_SIGMA`]). Between
+    /// the coarse filter sizes of the upper octaves the interpolated scale
+    /// carries a bias of up to about +12 % (see `tests/blobs.rs`).
+    pub fn blob_sigma_px(&self) -> f32 {
+        self.scale / SCALE_PER_BLOB_SIGMA
+    }
 }
 
 /// The features of one image: keypoints and their descriptors.

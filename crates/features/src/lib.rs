@@ -65,7 +65,7 @@ mod integral;
 
 pub use config::{DescriptorKind, SurfConfig};
 pub use error::FeaturesError;
-pub use features::{FORMAT_VERSION, Features, Keypoint};
+pub use features::{FORMAT_VERSION, Features, Keypoint, SCALE_PER_BLOB_SIGMA};
 
 use image::{DynamicImage, GrayImage};
 

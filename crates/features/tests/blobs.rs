@@ -1,10 +1,10 @@
 //! Gaussian blobs of known position and σ are found there, at the scale the
-//! box filters predict.
+//! box filters predict and with their σ recovered within 15 %.
 
 mod common;
 
 use common::{Blob, render};
-use features::{SurfConfig, extract};
+use features::{SCALE_PER_BLOB_SIGMA, SurfConfig, extract};
 
 /// Scale s = 1.2 L / 9 at which the paper's box-filter determinant (here
 /// `Dxx²`, since `Dxx = Dyy` and `Dxy = 0` at a round blob's centre) peaks on
@@ -70,11 +70,13 @@ fn each_blob_is_detected_at_its_position_and_predicted_scale() {
             let err_px = (f64::from(best.x_px) - b.x).hypot(f64::from(best.y_px) - b.y);
             let expected = predicted_scale(b.sigma);
             let ratio = f64::from(best.scale) / expected;
+            let sigma_error = f64::from(best.blob_sigma_px()) / b.sigma - 1.0;
             eprintln!(
-                "blob σ_b={:4.1} bg={background:3}: position error {err_px:.3} px, scale {:.3} (box-filter prediction {expected:.3}, ratio {ratio:.3}; scale/σ_b {:.3})",
+                "blob σ_b={:4.1} bg={background:3}: position error {err_px:.3} px, scale {:.3} (box-filter prediction {expected:.3}, ratio {ratio:.3}; scale/σ_b {:.3}), blob σ error {:+.1} %",
                 b.sigma,
                 best.scale,
-                f64::from(best.scale) / b.sigma
+                f64::from(best.scale) / b.sigma,
+                100.0 * sigma_error
             );
             assert!(
                 err_px <= 0.5,
@@ -83,6 +85,11 @@ fn each_blob_is_detected_at_its_position_and_predicted_scale() {
             assert!(
                 (ratio - 1.0).abs() <= 0.15,
                 "blob {b:?}: keypoint {best:?}, predicted scale {expected}"
+            );
+            assert!(
+                sigma_error.abs() <= 0.15,
+                "blob {b:?}: keypoint {best:?} gives σ {}",
+                best.blob_sigma_px()
             );
             // A bright blob has a negative Laplacian, a dark one a positive.
             assert_eq!(
@@ -104,4 +111,17 @@ fn the_prediction_is_scale_covariant() {
     for r in &ratios {
         assert!((r / ratios[3] - 1.0).abs() < 0.1, "{ratios:?}");
     }
+}
+
+#[test]
+fn the_continuum_constant_is_the_limit_of_the_discrete_filters() {
+    // SCALE_PER_BLOB_SIGMA comes from the erf expression in its doc comment;
+    // the brute-force sum over the discrete filters must approach it as the
+    // filters grow (their ±1 px quantisation of the lobes fades as 1/L).
+    let at = |sigma: f64| predicted_scale(sigma) / sigma;
+    let constant = f64::from(SCALE_PER_BLOB_SIGMA);
+    let error_8 = (at(8.0) / constant - 1.0).abs();
+    let error_32 = (at(32.0) / constant - 1.0).abs();
+    assert!(error_32 < 0.02, "s/σ_b at σ_b = 32: {}", at(32.0));
+    assert!(error_32 <= error_8, "{error_8} then {error_32}");
 }

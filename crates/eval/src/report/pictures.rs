@@ -79,7 +79,7 @@ pub fn write_dataset_pictures(
             stem,
             has_svg: false,
             caption: format!(
-                "{} with its {} SURF keypoints (circle radius: scale)",
+                "{} with its {} SURF keypoints (circle radius: the blob σ of its scale)",
                 dataset.images[id.index()].path,
                 features.per_image[id.index()].len()
             ),
@@ -106,7 +106,7 @@ fn contact_sheet(prepared: &PreparedDataset, images: &[ImageId]) -> Result<RgbIm
     Ok(sheet)
 }
 
-/// An image with a circle per keypoint (radius: its scale).
+/// An image with a circle per keypoint (radius: the blob σ its scale answers to).
 fn with_keypoints(
     prepared: &PreparedDataset,
     features: &ImageFeatures,
@@ -123,7 +123,7 @@ fn with_keypoints(
         } else {
             Rgb([0, 160, 255])
         };
-        let radius = f64::from(keypoint.scale).max(1.5);
+        let radius = f64::from(keypoint.blob_sigma_px()).max(1.5);
         let steps = (radius * 8.0).ceil() as usize;
         for s in 0..steps {
             let angle = std::f64::consts::TAU * s as f64 / steps as f64;
