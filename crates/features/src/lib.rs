@@ -32,11 +32,16 @@
 //! * Extrema whose interpolated offset is half a sample or more in position
 //!   or scale are rejected (OpenSURF's rule).
 //! * `Keypoint::scale` follows the paper (s = 1.2 L / 9). On a Gaussian
-//!   blob of standard deviation σ_b the box filters peak at s ≈ 0.7 σ_b,
-//!   not σ_b: `tests/blobs.rs` predicts the scale by brute-force summation
-//!   of the box filters and checks against that.
+//!   blob of standard deviation σ_b the box filters peak at s ≈ 0.67 σ_b,
+//!   not σ_b (derivation at [`SCALE_PER_BLOB_SIGMA`]);
+//!   [`Keypoint::blob_sigma_px`] gives σ_b. `tests/blobs.rs` checks both
+//!   against Gaussian blobs.
 //! * Rolling a panorama by k columns reproduces its features bit for bit
-//!   when k and the width are multiples of the coarsest sampling step.
+//!   when k and the width are multiples of the coarsest sampling step (8
+//!   by default); for other k, the octaves whose step divides k stay exact
+//!   and the coarser ones sample the content at other points, so their
+//!   keypoints move by the interpolation's error (`tests/roll.rs`: about
+//!   92 % within a tenth of their scale, the rest near the threshold).
 //!
 //! Extraction of one image is single-threaded; parallelise over images.
 //!

@@ -142,3 +142,50 @@ fn without_wrap_the_seam_loses_features() {
         "a flat image has no keypoints within 10 px of its edges"
     );
 }
+
+#[test]
+fn any_roll_is_exact_at_step_one_and_close_in_the_coarse_octaves() {
+    // Octave o samples every 2^o-th column (initial step 1), so a roll by k
+    // keeps an octave's sample grid on the content only when 2^o divides k.
+    // With one octave (step 1) every roll is exact; with the default four,
+    // a roll by an odd k moves the coarse octaves' samples relative to the
+    // content and their keypoints move by the interpolation's error.
+    let rolls = [3, 101, 517];
+    let image = panorama(&rolls);
+    let one_octave = SurfConfig {
+        octaves: 1,
+        ..SurfConfig::default()
+    };
+    let original = extract(&image, &one_octave, true).expect("valid config");
+    assert!(original.len() > 15, "{} keypoints", original.len());
+    for &k in &rolls {
+        let rolled = extract(&roll(&image, k), &one_octave, true).expect("valid config");
+        assert_shifted(&original, &rolled, k);
+    }
+
+    let config = SurfConfig::default();
+    let original = extract(&image, &config, true).expect("valid config");
+    let w = WIDTH as f32;
+    for &k in &rolls {
+        let rolled = extract(&roll(&image, k), &config, true).expect("valid config");
+        let close = original
+            .keypoints()
+            .iter()
+            .filter(|p| {
+                let x = (p.x_px + k as f32) % w;
+                rolled.keypoints().iter().any(|q| {
+                    let dx = (q.x_px - x).abs();
+                    dx.min(w - dx).hypot(q.y_px - p.y_px) < 0.1 * p.scale
+                        && (q.scale / p.scale - 1.0).abs() < 0.1
+                })
+            })
+            .count();
+        let fraction = close as f64 / original.len() as f64;
+        eprintln!(
+            "roll {k}: {close} of {} keypoints within 0.1 s and 10 % scale ({} in the rolled image)",
+            original.len(),
+            rolled.len()
+        );
+        assert!(fraction > 0.9, "roll {k}: only {fraction:.3} close");
+    }
+}
