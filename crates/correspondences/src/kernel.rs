@@ -29,6 +29,9 @@
 // Index loops over fixed-size lane arrays mirror the SIMD code they stand for.
 #![allow(clippy::needless_range_loop)]
 
+#[cfg(target_arch = "x86_64")]
+mod vnni;
+
 /// Columns (rows of `b`) per packed panel: two AVX2 registers, one AVX-512 register.
 pub(crate) const NB: usize = 16;
 
@@ -168,6 +171,12 @@ pub(crate) struct RowTop {
     pub(crate) index: [Option<u32>; 2],
 }
 
+/// No candidate seen yet.
+pub(crate) const EMPTY_ROW: RowTop = RowTop {
+    value_sq: [f32::INFINITY; 3],
+    index: [None; 2],
+};
+
 /// For every row of `b` (a column of the distance matrix), the two smallest
 /// approximate squared distances and the row of `a` holding the first.
 /// Padded to whole panels.
@@ -192,10 +201,59 @@ impl ColTops {
 /// at most `max_a_sq` and `max_b_sq` in `dim` dimensions, whatever the
 /// summation order or FMA use: dot product and norms each err by at most
 /// `γ_dim · (|a|² + |b|²)` (Higham, Accuracy and Stability, §3.1) plus three
-/// roundings of the final sums; `(4·dim + 32)·u` has ample head room.
+/// roundings of the final sums; `(4·dim + 32)·u` has ample head room. The
+/// absolute `(dim + 8) · 2⁻¹⁴⁶` covers results and squares that fall below
+/// the normal range (at most half a subnormal step, 2⁻¹⁵⁰, per operation).
 pub(crate) fn error_bound_sq(dim: usize, max_a_sq: f32, max_b_sq: f32) -> f64 {
     let unit_roundoff = f64::from(f32::EPSILON) / 2.0;
+    let underflow = (dim as f64 + 8.0) * 2f64.powi(-146);
     (4.0 * dim as f64 + 32.0) * unit_roundoff * (f64::from(max_a_sq) + f64::from(max_b_sq))
+        + underflow
+}
+
+/// The approximate pass's results: every row's top three and every column's
+/// top two, and bounds on `|approx − exact|` of every value a row's top
+/// holds (`row_bound_sq`, keys included) and of a column's
+/// (`col_bound_sq`).
+pub(crate) struct Approx {
+    pub(crate) rows: Vec<RowTop>,
+    pub(crate) cols: ColTops,
+    pub(crate) row_bound_sq: Vec<f64>,
+    pub(crate) col_bound_sq: Vec<f64>,
+}
+
+/// A whole approximate pass over two non-empty row-major sets, `b` of at
+/// most 2²⁰ panels.
+pub(crate) type Approximate = fn(&[f32], &[f32], usize) -> Approx;
+
+/// The approximate pass for this CPU: the int8 one where it applies (see
+/// [`vnni`]), else the best f32 kernel.
+pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Approx {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(approx) = vnni::approximate(a, b, dim) {
+        return approx;
+    }
+    approximate_f32(a, b, dim, approx_pass)
+}
+
+/// The f32 pass with a given kernel copy, with one bound for every value.
+pub(crate) fn approximate_f32(a: &[f32], b: &[f32], dim: usize, pass: Pass) -> Approx {
+    let (rows_a, rows_b) = (a.len() / dim, b.len() / dim);
+    let (na, packed) = prepare(a, b, dim);
+    let mut rows = vec![EMPTY_ROW; rows_a];
+    let mut cols = ColTops::new(rows_b);
+    pass(a, &na, dim, &packed, &mut rows, &mut cols);
+    let max_a_sq = na.iter().copied().fold(0.0f32, f32::max);
+    let max_b_sq = packed.max_norm_sq();
+    let bound = error_bound_sq(dim, max_a_sq, max_b_sq);
+    let low_mask = key_mask(packed.panels).expect("at most 2^20 panels: checked by the caller");
+    let row_bound = bound + key_error_sq(low_mask, max_a_sq, max_b_sq, bound);
+    Approx {
+        rows,
+        cols,
+        row_bound_sq: vec![row_bound; rows_a],
+        col_bound_sq: vec![bound; rows_b],
+    }
 }
 
 /// The squared norms of the rows of `a` and the packed rows of `b`, compiled
@@ -883,84 +941,130 @@ fn col_update_avx512(l: &mut ColLanes, d: &[f32; NB], i: u32) {
     }
 }
 
-/// The kernel. `D` is the dimension when known at compile time (0: use `dim`),
-/// `MR × NP` the micro-tile (rows of `a` × panels of `b`) of the distance
-/// computation, `I` the instruction set. For each tile of `TR` rows × `TP`
-/// panels, the distances go to a small buffer first; then one pass over the
-/// buffer updates the rows' lanes and one the columns' (row and column state
-/// stay in registers across the tile).
-#[inline(always)]
-fn pass<const D: usize, const MR: usize, const NP: usize, I: Isa>(
-    a: &[f32],
-    na_all: &[f32],
-    dim_rt: usize,
-    b: &PackedB,
-    rows: &mut [RowTop],
-    cols: &mut ColTops,
-) {
-    debug_assert!(TR.is_multiple_of(MR));
-    let dim = if D == 0 { dim_rt } else { D };
-    let rows_a = na_all.len();
-    let low_mask = key_mask(b.panels).expect("checked by the caller: at most 2^20 panels");
-    cols.first_sq.fill(f32::INFINITY);
-    cols.second_sq.fill(f32::INFINITY);
-    cols.index.fill(u32::MAX);
-    let mut tail = vec![0.0f32; TR * dim];
-    let mut buf: TileBuf = [[f32::INFINITY; TC]; TR];
-    for r0 in (0..rows_a).step_by(TR) {
-        let live = TR.min(rows_a - r0);
+/// A source of tiles of approximate squared distances for [`pass_core`]:
+/// the f32 kernel ([`F32Tiles`]) or the int8 one (`vnni::QuantTiles`).
+trait Tiles {
+    /// Rows of `a`.
+    fn rows(&self) -> usize;
+    /// Panels of `b`.
+    fn panels(&self) -> usize;
+    /// Writes the distances of rows `r0 .. r0 + live` to the columns of
+    /// panels `p0 .. p0 + np` into `buf[r][q · NB + c]` (`r < live`,
+    /// `q < np`; padding columns get `+∞`, other entries are not read).
+    fn fill(&mut self, r0: usize, live: usize, p0: usize, np: usize, buf: &mut TileBuf);
+}
+
+/// The f32 kernel's tiles. `D` is the dimension when known at compile time
+/// (0: use `dim`), `MR × NP` the micro-tile (rows of `a` × panels of `b`),
+/// `I` the instruction set.
+struct F32Tiles<'a, const D: usize, const MR: usize, const NP: usize, I> {
+    a: &'a [f32],
+    na: &'a [f32],
+    dim: usize,
+    b: &'a PackedB,
+    /// The last, partial tile of rows, zero-padded to `TR` rows.
+    tail: Vec<f32>,
+    isa: std::marker::PhantomData<I>,
+}
+
+impl<const D: usize, const MR: usize, const NP: usize, I: Isa> Tiles
+    for F32Tiles<'_, D, MR, NP, I>
+{
+    #[inline(always)]
+    fn rows(&self) -> usize {
+        self.na.len()
+    }
+
+    #[inline(always)]
+    fn panels(&self) -> usize {
+        self.b.panels
+    }
+
+    #[inline(always)]
+    fn fill(&mut self, r0: usize, live: usize, p0: usize, np: usize, buf: &mut TileBuf) {
+        debug_assert!(TR.is_multiple_of(MR));
+        let dim = if D == 0 { self.dim } else { D };
+        let (a, b) = (self.a, self.b);
         let tile: &[f32] = if live == TR {
             &a[r0 * dim..(r0 + TR) * dim]
         } else {
-            tail[..live * dim].copy_from_slice(&a[r0 * dim..(r0 + live) * dim]);
-            tail[live * dim..].fill(0.0);
-            &tail
+            // Copied again for every group of panels: only the last tile of
+            // rows, so not worth keeping track of.
+            self.tail[..live * dim].copy_from_slice(&a[r0 * dim..(r0 + live) * dim]);
+            self.tail[live * dim..].fill(0.0);
+            &self.tail
         };
-        // Padding rows get |a|² = +∞: their distances are +∞ and never win.
+        // Padding rows get |a|² = +∞: their distances are +∞.
         let na: [f32; TR] = std::array::from_fn(|r| {
             if r < live {
-                na_all[r0 + r]
+                self.na[r0 + r]
             } else {
                 f32::INFINITY
             }
         });
-        let mut lanes = [EMPTY_LANES; TR];
-        for p0 in (0..b.panels).step_by(TP) {
-            let np = TP.min(b.panels - p0);
-            // Micro-tiles wholly past the live rows are skipped (their buffer
-            // rows are never read).
-            for m0 in (0..live).step_by(MR) {
-                let arows: [&[f32]; MR] =
-                    std::array::from_fn(|r| &tile[(m0 + r) * dim..(m0 + r + 1) * dim]);
-                let nar: [f32; MR] = std::array::from_fn(|r| na[m0 + r]);
-                let mut q = 0;
-                while q < np {
-                    let p = p0 + q;
-                    if q + NP <= np {
-                        I::dots::<MR, NP>(
-                            &arows,
-                            &nar,
-                            &b.data[p * dim * NB..(p + NP) * dim * NB],
-                            &b.norms_sq[p * NB..(p + NP) * NB],
-                            &mut buf,
-                            m0,
-                            q * NB,
-                        );
-                        q += NP;
-                    } else {
-                        I::dots::<MR, 1>(
-                            &arows,
-                            &nar,
-                            &b.data[p * dim * NB..(p + 1) * dim * NB],
-                            &b.norms_sq[p * NB..(p + 1) * NB],
-                            &mut buf,
-                            m0,
-                            q * NB,
-                        );
-                        q += 1;
-                    }
+        // Micro-tiles wholly past the live rows are skipped (their buffer
+        // rows are never read).
+        for m0 in (0..live).step_by(MR) {
+            let arows: [&[f32]; MR] =
+                std::array::from_fn(|r| &tile[(m0 + r) * dim..(m0 + r + 1) * dim]);
+            let nar: [f32; MR] = std::array::from_fn(|r| na[m0 + r]);
+            let mut q = 0;
+            while q < np {
+                let p = p0 + q;
+                let step = if q + NP <= np { NP } else { 1 };
+                let panels = &b.data[p * dim * NB..(p + step) * dim * NB];
+                let nb = &b.norms_sq[p * NB..(p + step) * NB];
+                if step == NP {
+                    I::dots::<MR, NP>(&arows, &nar, panels, nb, buf, m0, q * NB);
+                } else {
+                    I::dots::<MR, 1>(&arows, &nar, panels, nb, buf, m0, q * NB);
                 }
+                q += step;
             }
+        }
+    }
+}
+
+/// The f32 kernel: [`pass_core`] on [`F32Tiles`].
+#[inline(always)]
+fn pass<const D: usize, const MR: usize, const NP: usize, I: Isa>(
+    a: &[f32],
+    na: &[f32],
+    dim: usize,
+    b: &PackedB,
+    rows: &mut [RowTop],
+    cols: &mut ColTops,
+) {
+    let mut tiles = F32Tiles::<D, MR, NP, I> {
+        a,
+        na,
+        dim,
+        b,
+        tail: vec![0.0f32; TR * dim],
+        isa: std::marker::PhantomData,
+    };
+    pass_core::<_, I>(&mut tiles, rows, cols);
+}
+
+/// The shared loop of every kernel: for each tile of `TR` rows × `TP`
+/// panels, the distances go to a small buffer first; then one pass over the
+/// buffer updates the rows' lanes and one the columns' (row and column state
+/// stay in registers across the tile). `rows` (one per row of `a`) and
+/// `cols` are overwritten.
+#[inline(always)]
+fn pass_core<T: Tiles, I: Isa>(tiles: &mut T, rows: &mut [RowTop], cols: &mut ColTops) {
+    let (rows_a, panels) = (tiles.rows(), tiles.panels());
+    let low_mask = key_mask(panels).expect("checked by the caller: at most 2^20 panels");
+    cols.first_sq.fill(f32::INFINITY);
+    cols.second_sq.fill(f32::INFINITY);
+    cols.index.fill(u32::MAX);
+    let mut buf: TileBuf = [[f32::INFINITY; TC]; TR];
+    for r0 in (0..rows_a).step_by(TR) {
+        let live = TR.min(rows_a - r0);
+        let mut lanes = [EMPTY_LANES; TR];
+        for p0 in (0..panels).step_by(TP) {
+            let np = TP.min(panels - p0);
+            tiles.fill(r0, live, p0, np, &mut buf);
             for (r, lane) in lanes.iter_mut().enumerate().take(live) {
                 let mut l = *lane;
                 for q in 0..np {
@@ -1030,6 +1134,42 @@ fn reduce_lanes(l: &RowLanes, low_mask: u32) -> RowTop {
 
 /// The signature of every kernel copy.
 pub(crate) type Pass = fn(&[f32], &[f32], usize, &PackedB, &mut [RowTop], &mut ColTops);
+
+/// Every whole approximate pass this CPU can run, by name, for tests: the
+/// f32 kernel copies and the int8 pass (which falls back to the f32 kernel
+/// on inputs out of its range).
+#[cfg(test)]
+pub(crate) fn approximations() -> Vec<(&'static str, Approximate)> {
+    let mut out: Vec<(&'static str, Approximate)> = vec![("portable", |a, b, d| {
+        approximate_f32(a, b, d, pass_portable)
+    })];
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            out.push(("avx2", |a, b, d| {
+                approximate_f32(a, b, d, |a, n, d, b, r, c| {
+                    // SAFETY: detected just above (the closure only runs here).
+                    unsafe { pass_avx2(a, n, d, b, r, c) }
+                })
+            }));
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            out.push(("avx512", |a, b, d| {
+                approximate_f32(a, b, d, |a, n, d, b, r, c| {
+                    // SAFETY: detected just above.
+                    unsafe { pass_avx512(a, n, d, b, r, c) }
+                })
+            }));
+        }
+        if vnni::available() {
+            out.push(("vnni", |a, b, d| {
+                vnni::approximate(a, b, d).unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
+            }));
+        }
+    }
+    out
+}
 
 /// Every kernel copy this CPU can run, by name, for tests.
 #[cfg(test)]

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::CorrespondenceError;
-use crate::kernel::{self, ColTops, RowTop};
+use crate::kernel;
 
 /// The descriptors of one image as plain data: `rows × dim` values, row-major,
 /// and optionally the sign of each keypoint's Laplacian (the trace of the
@@ -395,46 +395,42 @@ fn subset(set: &DescriptorSet, signs: &[bool], sign: bool) -> (Vec<u32>, Vec<f32
 
 /// The fast matcher on two dense row-major sets (no gating).
 fn match_dense(a: &[f32], b: &[f32], dim: usize, config: &MatchConfig) -> Vec<Match> {
-    match_dense_with(a, b, dim, config, kernel::approx_pass)
+    match_dense_with(a, b, dim, config, kernel::approximate)
 }
 
-/// [`match_dense`] with a given kernel copy (tests run every copy the CPU has).
+/// [`match_dense`] with a given approximate pass (tests run every one the
+/// CPU has).
+///
+/// Decisions from the approximate values: with every value of row `i` off by
+/// at most `e = row_bound_sq[i]`, the k-th smallest approximate value is
+/// within `e` of the k-th smallest exact one (order statistics move by at
+/// most the largest perturbation), whichever columns they belong to. So the
+/// ratio test is settled from the top two values alone when their intervals
+/// cannot flip it, and a row that passes this way has a unique nearest
+/// column, the one of the first value (passing implies `v1 + e < v2 − e`).
+/// Only undecided rows need exact distances: of the top two columns when the
+/// third value is more than `2e` behind the second (the top two are then
+/// certainly the nearest two), else of the whole row.
 fn match_dense_with(
     a: &[f32],
     b: &[f32],
     dim: usize,
     config: &MatchConfig,
-    approx_pass: kernel::Pass,
+    approximate: kernel::Approximate,
 ) -> Vec<Match> {
     let (rows_a, rows_b) = (a.len() / dim, b.len() / dim);
     if rows_a == 0 || rows_b == 0 {
         return Vec::new();
     }
-    let Some(low_mask) = kernel::key_mask(rows_b.div_ceil(kernel::NB)) else {
+    if kernel::key_mask(rows_b.div_ceil(kernel::NB)).is_none() {
         // Beyond 16.7 million rows of `b` the row keys cannot carry the
         // panel number (see the kernel): use the exact matcher.
         let sa = DescriptorSet::new(a, dim, None).expect("checked by match_descriptors");
         let sb = DescriptorSet::new(b, dim, None).expect("checked by match_descriptors");
         return match_descriptors_naive(&sa, &sb, config).expect("checked by match_descriptors");
-    };
-    let (na, packed) = kernel::prepare(a, b, dim);
-    let mut rows = vec![
-        RowTop {
-            value_sq: [f32::INFINITY; 3],
-            index: [None; 2],
-        };
-        rows_a
-    ];
-    let mut cols = ColTops::new(rows_b);
-    approx_pass(a, &na, dim, &packed, &mut rows, &mut cols);
-    let max_a_sq = na.iter().copied().fold(0.0f32, f32::max);
-    let max_b_sq = packed.max_norm_sq();
-    let bound = kernel::error_bound_sq(dim, max_a_sq, max_b_sq);
-    // Column values are plain approximations; row values are keys, perturbed
-    // a little more. Two values compared can each be off by the bound.
-    let col_margin = 2.0 * bound;
-    let row_bound = bound + kernel::key_error_sq(low_mask, max_a_sq, max_b_sq, bound);
-    let row_margin = 2.0 * row_bound;
+    }
+    let approx = approximate(a, b, dim);
+    let (rows, cols) = (&approx.rows, &approx.cols);
     let ratio = f64::from(config.ratio);
     let exact_row = |i: usize, j: u32| {
         exact_distance_sq(
@@ -443,31 +439,34 @@ fn match_dense_with(
         )
     };
     let ratio_choice = |i: usize| -> Option<(u32, f64)> {
+        if rows_b < 2 {
+            // No second neighbour: the ratio test fails.
+            return None;
+        }
         let x = &a[i * dim..(i + 1) * dim];
         let top = rows[i];
         let [v1, v2, v3] = top.value_sq.map(f64::from);
+        // `slack` covers the f64 rounding of these tests and the exact
+        // distances' own (about 1e-15 relative); sqrt and products are
+        // monotone, so bounds carry through.
+        let slack = approx.row_bound_sq[i] + 1e-12 * (v1 + v2);
+        let (lo1, hi1) = ((v1 - slack).max(0.0), v1 + slack);
+        let (lo2, hi2) = ((v2 - slack).max(0.0), v2 + slack);
+        if lo1.sqrt() >= ratio * hi2.sqrt() {
+            return None;
+        }
+        if let Some(j1) = top.index[0]
+            && hi1.sqrt() < ratio * lo2.sqrt()
+        {
+            return Some((j1, exact_row(i, j1)));
+        }
         // The approximate top two are the exact top two (as a set) when every
-        // other column is more than the row margin behind the second.
-        let certain = rows_b >= 3 && v3 > v2 + row_margin;
+        // other column is more than twice the bound behind the second.
+        let certain = rows_b == 2 || v3 > v2 + 2.0 * slack;
         let (true, [Some(j1), Some(j2)]) = (certain, top.index) else {
             let n = exact_nearest(x, b, dim)?;
             return passes_ratio(n.dist_sq, n.second_sq, ratio).then_some((n.index, n.dist_sq));
         };
-        if v2 > v1 + row_margin {
-            // j1 is certainly the nearest; the ratio test is decided from the
-            // approximate values when even their error interval cannot flip
-            // it (`slack` covers the f64 rounding of this test itself; sqrt
-            // and products are monotone, so bounds carry through).
-            let slack = row_bound + 1e-12 * (v1 + v2);
-            let (lo1, hi1) = ((v1 - slack).max(0.0), v1 + slack);
-            let (lo2, hi2) = ((v2 - slack).max(0.0), v2 + slack);
-            if hi1.sqrt() < ratio * lo2.sqrt() {
-                return Some((j1, exact_row(i, j1)));
-            }
-            if lo1.sqrt() >= ratio * hi2.sqrt() {
-                return None;
-            }
-        }
         let (d1, d2) = (exact_row(i, j1), exact_row(i, j2));
         let first_wins = d1 < d2 || (d1 == d2 && j1 < j2);
         let (index, dist_sq, second_sq) = if first_wins {
@@ -479,8 +478,9 @@ fn match_dense_with(
     };
     let col_best = |j: usize| -> Option<u32> {
         let y = &b[j * dim..(j + 1) * dim];
+        let margin = 2.0 * approx.col_bound_sq[j];
         let certain = rows_a >= 2
-            && f64::from(cols.second_sq[j]) > f64::from(cols.first_sq[j]) + col_margin
+            && f64::from(cols.second_sq[j]) > f64::from(cols.first_sq[j]) + margin
             && (cols.index[j] as usize) < rows_a;
         if certain {
             Some(cols.index[j])
@@ -588,7 +588,7 @@ mod tests {
         }
         cases.push((dim, x, b));
         let mut matched = 0;
-        for (name, kernel) in kernel::kernels() {
+        for (name, kernel) in kernel::approximations() {
             for (dim, a, b) in &cases {
                 let sa = DescriptorSet::new(a, *dim, None).expect("valid");
                 let sb = DescriptorSet::new(b, *dim, None).expect("valid");

@@ -1,0 +1,674 @@
+//! The int8 first pass (AVX-512 VNNI): the same tiles, lanes and top-k
+//! updates as the f32 kernel ([`super::pass_core`]), but the dot products are
+//! taken between 8-bit quantised descriptors with `vpdpbusd` (64 multiply-adds
+//! of u8 × i8 per instruction, four times the f32 FMA rate).
+//!
+//! Quantisation, per descriptor `x` (a row of either set): `step = max|x_k| /
+//! 127` and `code_k = round(x_k / step)` in [−127, 127], so the dequantised
+//! `x̃ = step · code` differs from `x` by `δ = x − x̃`. The codes of `a` are
+//! stored offset by 128 as u8 (`vpdpbusd` wants one unsigned side), and each
+//! column's accumulator starts at `−128 · Σ_k code_b,k`, so it ends at the
+//! exact integer `D = code_a · code_b` (|D| ≤ 127² · dim < 2²⁴ for
+//! dim ≤ [`MAX_DIM`], so its conversion to f32 is exact too). The
+//! approximate squared distance is then
+//! `|a|² + (|b|² + (D · (−2 · step_b)) · step_a)` in f32, with the f32
+//! squared norms of the original rows.
+//!
+//! Error bound (what makes the matcher's re-check exact): since
+//! `a·b − ã·b̃ = δa·b + ã·δb`, Cauchy–Schwarz gives
+//! `|a·b − ã·b̃| ≤ |δa|·|b| + |ã|·|δb|`; the squared distance errs by twice
+//! that, plus the f32 rounding of the norms and of the three operations
+//! after the (exact) integer dot product, which [`super::error_bound_sq`]
+//! covers with the larger of `|x|²` and `|x̃|²`. `|δ|`, `|x|` and `|x̃|` are
+//! computed per descriptor in f64 and rounded up, so the bound of row `i` is
+//! `2 (|δa_i| · max_j |b_j| + |ã_i| · max_j |δb_j|)` plus the rounding term,
+//! and symmetrically per column. For unit 32-d descriptors it is about 0.02
+//! (squared distances span [0, 4]): wide next to the f32 kernel's 1e-5, but
+//! most decisions of the ratio test and the mutual check still have a larger
+//! margin.
+//!
+//! x86-64 only. Used only when the CPU has AVX-512F/BW/VL/VNNI, `dim ≤ MAX_DIM` and every
+//! squared norm is at most 2¹⁰⁰ (so no f32 operation can overflow); otherwise
+//! the f32 kernels run.
+
+use super::{
+    Approx, Avx512, ColTops, EMPTY_ROW, NB, TR, TileBuf, Tiles, error_bound_sq, key_error_sq,
+    key_mask, pass_core,
+};
+
+/// The largest dimension for the int8 pass: keeps `|D| < 2²⁴`.
+pub(crate) const MAX_DIM: usize = 1024;
+
+/// The largest squared norm (of a row, in f64) the int8 pass accepts.
+const MAX_NORM_SQ: f64 = 1.2676506002282294e30; // 2^100
+
+/// Bytes of codes per group of four dimensions (one `vpdpbusd` lane).
+const GROUP: usize = 4;
+
+/// The unit roundoff of f32.
+const UNIT: f64 = f32::EPSILON as f64 / 2.0;
+
+/// Half the smallest subnormal step, the most an underflowing f32 operation
+/// can lose (2⁻¹⁵⁰), doubled for head room.
+const TINY: f64 = 1.401298464324817e-45;
+
+/// An upper bound on the root of an exact sum of `dim` squares from its f32
+/// value `sum`, whatever the order or FMA use: the sum errs by at most
+/// `γ_dim` relative (Higham §3.1; `2 (dim + 2) u` covers it and the f64 steps
+/// here) plus `TINY` per underflowing square.
+fn root_bound(sum: f32, dim: usize) -> f64 {
+    ((f64::from(sum) + dim as f64 * TINY) * (1.0 + 2.0 * (dim as f64 + 2.0) * UNIT)).sqrt()
+        * (1.0 + 1e-15)
+}
+
+/// One set of descriptors quantised row by row and packed in panels of `NB`
+/// rows, `[panel][group][c][4]`: one 64-byte vector per group of four
+/// dimensions holds the codes of the panel's 16 rows, the layout `vpdpbusd`
+/// reads for `b` (and, four bytes at a time, for `a`). Per-row values are
+/// padded to whole panels.
+pub(crate) struct Panels {
+    /// The codes, zero past `dim` and past the rows; as `code + 128` (the
+    /// unsigned side) when built with `unsigned`.
+    data: Vec<u8>,
+    /// Per row: the accumulator start `−128 · Σ codes` for the signed side.
+    init: Vec<i32>,
+    /// Per row: the step (`> 0`; 0 past the rows) and `−2 · step`.
+    step: Vec<f32>,
+    scale: Vec<f32>,
+    /// Per row: the f32 squared norm of the original row (`+∞` past the
+    /// rows, so padding never wins) and of its error `x − x̃` (see
+    /// [`Panels::norms`]); summation order as it comes, the bounds hold for
+    /// any.
+    norm_sq: Vec<f32>,
+    err_sq: Vec<f32>,
+    rows: usize,
+    panels: usize,
+    groups: usize,
+}
+
+impl Panels {
+    /// Quantises and packs the `rows × dim` values of `data`, 16 rows at a
+    /// time: each dimension of the 16 rows is one (masked) gather, so every
+    /// per-row quantity is a lane and needs no horizontal sum.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    fn new(data: &[f32], dim: usize, unsigned: bool) -> Self {
+        use std::arch::x86_64::*;
+        let rows = data.len() / dim;
+        let panels = rows.div_ceil(NB);
+        let groups = dim.div_ceil(GROUP);
+        let mut out = Self {
+            data: vec![0; panels * groups * NB * GROUP],
+            init: vec![0; panels * NB],
+            step: vec![0.0; panels * NB],
+            scale: vec![0.0; panels * NB],
+            norm_sq: vec![f32::INFINITY; panels * NB],
+            err_sq: vec![0.0; panels * NB],
+            rows,
+            panels,
+            groups,
+        };
+        // The gathered values of one panel, `[k][c]`.
+        let mut column = vec![_mm512_setzero_ps(); dim];
+        let idx = _mm512_mullo_epi32(
+            _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+            _mm512_set1_epi32(dim as i32),
+        );
+        let (lo, hi) = (_mm512_set1_epi32(-127), _mm512_set1_epi32(127));
+        let byte = _mm512_set1_epi32(0xff);
+        let flip = _mm512_set1_epi32(if unsigned { 0x8080_8080u32 as i32 } else { 0 });
+        for p in 0..panels {
+            let live = NB.min(rows - p * NB);
+            let mask = ((1u32 << live) - 1) as __mmask16;
+            let src = &data[p * NB * dim..(p * NB + live) * dim];
+            let mut max = _mm512_setzero_ps();
+            for (k, v) in column.iter_mut().enumerate() {
+                // SAFETY: lane c < live reads src[c·dim + k], below
+                // live·dim; the other lanes are masked off and not read.
+                *v = unsafe {
+                    _mm512_mask_i32gather_ps::<4>(
+                        _mm512_setzero_ps(),
+                        mask,
+                        idx,
+                        src.as_ptr().add(k).cast(),
+                    )
+                };
+                max = _mm512_max_ps(max, _mm512_abs_ps(*v));
+            }
+            // Any positive step is correct (the error is measured below);
+            // the floor keeps 1 / step finite for zero and subnormal rows.
+            let step = _mm512_max_ps(
+                _mm512_mul_ps(max, _mm512_set1_ps(1.0 / 127.0)),
+                _mm512_set1_ps(f32::MIN_POSITIVE),
+            );
+            let inv = _mm512_div_ps(_mm512_set1_ps(1.0), step);
+            let (mut sum, mut n, mut e) = (
+                _mm512_setzero_si512(),
+                _mm512_setzero_ps(),
+                _mm512_setzero_ps(),
+            );
+            for g in 0..groups {
+                let mut word = _mm512_setzero_si512();
+                for t in 0..GROUP {
+                    let Some(&v) = column.get(g * GROUP + t) else {
+                        break;
+                    };
+                    let c = _mm512_cvt_roundps_epi32::<
+                        { _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC },
+                    >(_mm512_mul_ps(v, inv));
+                    let c = _mm512_min_epi32(_mm512_max_epi32(c, lo), hi);
+                    sum = _mm512_add_epi32(sum, c);
+                    n = _mm512_fmadd_ps(v, v, n);
+                    // x − code · step, rounded once.
+                    let err = _mm512_fnmadd_ps(_mm512_cvtepi32_ps(c), step, v);
+                    e = _mm512_fmadd_ps(err, err, e);
+                    // word |= (c & 0xff) << 8t
+                    let shifted = _mm512_sllv_epi32(
+                        _mm512_and_si512(c, byte),
+                        _mm512_set1_epi32(8 * t as i32),
+                    );
+                    word = _mm512_or_si512(word, shifted);
+                }
+                let at = (p * groups + g) * NB * GROUP;
+                // SAFETY: one 64-byte vector at `at`, inside the
+                // panels · groups · 64 bytes of `data`.
+                unsafe {
+                    _mm512_storeu_si512(
+                        out.data.as_mut_ptr().add(at).cast(),
+                        _mm512_xor_si512(word, flip),
+                    );
+                }
+            }
+            let init = _mm512_mullo_epi32(sum, _mm512_set1_epi32(-128));
+            let scale = _mm512_mul_ps(step, _mm512_set1_ps(-2.0));
+            let norm_sq = _mm512_mask_blend_ps(mask, _mm512_set1_ps(f32::INFINITY), n);
+            let step = _mm512_maskz_mov_ps(mask, step);
+            let lanes = p * NB..(p + 1) * NB;
+            // SAFETY: each store writes the 16 values of this panel's lanes.
+            unsafe {
+                _mm512_storeu_si512(out.init[lanes.clone()].as_mut_ptr().cast(), init);
+                _mm512_storeu_ps(out.step[lanes.clone()].as_mut_ptr(), step);
+                _mm512_storeu_ps(out.scale[lanes.clone()].as_mut_ptr(), scale);
+                _mm512_storeu_ps(out.norm_sq[lanes.clone()].as_mut_ptr(), norm_sq);
+                _mm512_storeu_ps(out.err_sq[lanes].as_mut_ptr(), e);
+            }
+        }
+        out
+    }
+
+    /// Upper bounds on `|x|`, `|x̃|` and `|x − x̃|` of every (real) row, from
+    /// the f32 sums: `x − code · step` is rounded once (an FMA), so it errs
+    /// by relative `u` (plus `TINY` if it underflows) per component; and
+    /// `|x̃| ≤ |x| + |x − x̃|`.
+    fn norms(&self) -> Norms {
+        let dim = self.groups * GROUP;
+        let norm: Vec<f64> = self.norm_sq[..self.rows]
+            .iter()
+            .map(|&s| root_bound(s, dim))
+            .collect();
+        let err: Vec<f64> = self.err_sq[..self.rows]
+            .iter()
+            .map(|&s| root_bound(s, dim) * (1.0 + 2.0 * UNIT) + (dim as f64).sqrt() * TINY)
+            .collect();
+        let deq: Vec<f64> = norm.iter().zip(&err).map(|(n, e)| n + e).collect();
+        let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+        Norms {
+            max: [max(&norm), max(&deq), max(&err)],
+            norm,
+            deq,
+            err,
+        }
+    }
+}
+
+/// [`Panels::norms`]: per row and the largest (`[norm, deq, err]`).
+struct Norms {
+    norm: Vec<f64>,
+    deq: Vec<f64>,
+    err: Vec<f64>,
+    max: [f64; 3],
+}
+
+/// The approximate squared distance from the exact integer dot product `dot`
+/// of the codes, the row's step and squared norm, and the column's scale
+/// (`−2 · step`) and squared norm; every kernel copy rounds in this order.
+#[cfg(test)]
+fn distance_from_dot(dot: i32, step_a: f32, na: f32, scale_b: f32, nb: f32) -> f32 {
+    (dot as f32 * scale_b).mul_add(step_a, nb) + na
+}
+
+/// Micro-tile: 8 rows × 2 panels = 16 accumulators, as in the f32 kernel.
+const MR: usize = 8;
+const NP: usize = 2;
+
+/// The int8 tiles for [`pass_core`].
+struct QuantTiles<'a> {
+    /// The unsigned side.
+    a: &'a Panels,
+    b: &'a Panels,
+}
+
+impl Tiles for QuantTiles<'_> {
+    #[inline(always)]
+    fn rows(&self) -> usize {
+        self.a.rows
+    }
+
+    #[inline(always)]
+    fn panels(&self) -> usize {
+        self.b.panels
+    }
+
+    #[inline(always)]
+    fn fill(&mut self, r0: usize, live: usize, p0: usize, np: usize, buf: &mut TileBuf) {
+        let (a, b) = (self.a, self.b);
+        let panel_len = a.groups * NB * GROUP;
+        // Row `i`'s codes: four bytes at lane i mod 16 of each of its
+        // panel's group vectors.
+        let row_len = (a.groups - 1) * NB * GROUP + GROUP;
+        let row_codes = |i: usize| {
+            let at = (i / NB) * panel_len + (i % NB) * GROUP;
+            &a.data[at..at + row_len]
+        };
+        for m0 in (0..live).step_by(MR) {
+            // MR divides NB and TR: the MR rows lie in one panel of `a`
+            // (padded to whole panels).
+            let row = r0 + m0;
+            let arows: [&[u8]; MR] = std::array::from_fn(|r| row_codes(row + r));
+            let steps: [f32; MR] = std::array::from_fn(|r| a.step[row + r]);
+            let nar: [f32; MR] = std::array::from_fn(|r| a.norm_sq[row + r]);
+            let mut q = 0;
+            while q < np {
+                let p = p0 + q;
+                let step = if q + NP <= np { NP } else { 1 };
+                let cols = p * NB..(p + step) * NB;
+                let args = (
+                    &b.data[p * panel_len..(p + step) * panel_len],
+                    &b.init[cols.clone()],
+                    &b.scale[cols.clone()],
+                    &b.norm_sq[cols],
+                );
+                // SAFETY: `QuantTiles` is only built by `pass_vnni`, which
+                // runs only after AVX-512F/BW/VL/VNNI were detected.
+                unsafe {
+                    if step == NP {
+                        dots_vnni::<MR, NP>(&arows, &steps, &nar, args, buf, m0, q * NB);
+                    } else {
+                        dots_vnni::<MR, 1>(&arows, &steps, &nar, args, buf, m0, q * NB);
+                    }
+                }
+                q += step;
+            }
+        }
+    }
+}
+
+/// The packed panels of `b` a micro-tile reads: codes, accumulator starts,
+/// scales, squared norms.
+type PanelArgs<'a> = (&'a [u8], &'a [i32], &'a [f32], &'a [f32]);
+
+/// The distances of `MR` rows of `a` to the columns of `NP` panels, written
+/// to `out[row0 + r][col0 + c]`.
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+#[inline]
+fn dots_vnni<const MR: usize, const NP: usize>(
+    arows: &[&[u8]; MR],
+    steps: &[f32; MR],
+    na: &[f32; MR],
+    (panels, init, scale, nb): PanelArgs,
+    out: &mut TileBuf,
+    row0: usize,
+    col0: usize,
+) {
+    use std::arch::x86_64::*;
+    let groups = panels.len() / (NP * NB * GROUP);
+    assert!(
+        panels.len() == NP * groups * NB * GROUP
+            && init.len() == NP * NB
+            && scale.len() == NP * NB
+            && nb.len() == NP * NB
+            && arows
+                .iter()
+                .all(|r| r.len() == (groups - 1) * NB * GROUP + GROUP)
+            && row0 + MR <= TR
+            && col0 + NP * NB <= super::TC,
+        "int8 tile shapes"
+    );
+    // SAFETY: shapes checked above: each panel holds `groups` vectors of 64
+    // bytes, `init`, `scale` and `nb` NB values per panel, each row of `a`
+    // `groups` words of four bytes 64 bytes apart (read unaligned), and the output
+    // tile has room for MR rows × NP·NB columns at (row0, col0).
+    unsafe {
+        let pb = panels.as_ptr();
+        let start: [__m512i; NP] =
+            std::array::from_fn(|q| _mm512_loadu_si512(init.as_ptr().add(q * NB).cast()));
+        let mut acc = [start; MR];
+        for g in 0..groups {
+            let bv: [__m512i; NP] = std::array::from_fn(|q| {
+                _mm512_loadu_si512(pb.add((q * groups + g) * NB * GROUP).cast())
+            });
+            for r in 0..MR {
+                let four = arows[r]
+                    .as_ptr()
+                    .add(g * NB * GROUP)
+                    .cast::<i32>()
+                    .read_unaligned();
+                let x = _mm512_set1_epi32(four);
+                for q in 0..NP {
+                    acc[r][q] = _mm512_dpbusd_epi32(acc[r][q], x, bv[q]);
+                }
+            }
+        }
+        let sv: [__m512; NP] = std::array::from_fn(|q| _mm512_loadu_ps(scale.as_ptr().add(q * NB)));
+        let nv: [__m512; NP] = std::array::from_fn(|q| _mm512_loadu_ps(nb.as_ptr().add(q * NB)));
+        for r in 0..MR {
+            let h = _mm512_set1_ps(steps[r]);
+            let nav = _mm512_set1_ps(na[r]);
+            let o = out[row0 + r].as_mut_ptr().add(col0);
+            for q in 0..NP {
+                let t = _mm512_mul_ps(_mm512_cvtepi32_ps(acc[r][q]), sv[q]);
+                let d = _mm512_add_ps(_mm512_fmadd_ps(t, h, nv[q]), nav);
+                _mm512_storeu_ps(o.add(q * NB), d);
+            }
+        }
+    }
+}
+
+/// Whether this CPU runs the int8 pass.
+pub(crate) fn available() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+        && std::arch::is_x86_feature_detected!("avx512vnni")
+}
+
+/// The int8 pass over the non-empty sets `a` and `b` (row-major, `dim`
+/// values a row), with its per-row and per-column bounds; `None` when the CPU
+/// lacks AVX-512F/BW/VL/VNNI, `dim > MAX_DIM`, a squared norm exceeds 2¹⁰⁰, or `b` has more
+/// than 2²⁰ panels: the caller then runs the f32 kernel.
+pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Option<Approx> {
+    if !available() || dim > MAX_DIM || key_mask((b.len() / dim).div_ceil(NB)).is_none() {
+        return None;
+    }
+    // SAFETY: AVX-512F/BW/VL/VNNI detected just above.
+    unsafe { approximate_vnni(a, b, dim) }
+}
+
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
+fn approximate_vnni(a: &[f32], b: &[f32], dim: usize) -> Option<Approx> {
+    let (pa, pb) = (Panels::new(a, dim, true), Panels::new(b, dim, false));
+    let (na, nb) = (pa.norms(), pb.norms());
+    let [_, max_deq_a, max_err_a] = na.max;
+    let [max_b, max_deq_b, max_err_b] = nb.max;
+    // |x̃| ≥ |x| is possible, so the rounding terms take the larger.
+    let (big_a, big_b) = (max_deq_a * max_deq_a, max_deq_b * max_deq_b);
+    if big_a.max(big_b) > MAX_NORM_SQ {
+        return None;
+    }
+    let mut rows = vec![EMPTY_ROW; pa.rows];
+    let mut cols = ColTops::new(pb.rows);
+    pass_core::<_, Avx512>(&mut QuantTiles { a: &pa, b: &pb }, &mut rows, &mut cols);
+    // Rounding: in f32 terms, plus an absolute 2⁻¹⁴⁰ for subnormal results.
+    let rounding = |x_sq: f64, y_sq: f64| {
+        error_bound_sq(dim, x_sq as f32, y_sq as f32) + 7.174648137343064e-43
+    };
+    let row_bound: Vec<f64> = (0..pa.rows)
+        .map(|i| {
+            2.0 * (na.err[i] * max_b + na.deq[i] * max_err_b)
+                + rounding(na.deq[i] * na.deq[i], big_b)
+        })
+        .collect();
+    let col_bound: Vec<f64> = (0..pb.rows)
+        .map(|j| {
+            2.0 * (max_err_a * nb.norm[j] + max_deq_a * nb.err[j])
+                + rounding(big_a, nb.deq[j] * nb.deq[j])
+        })
+        .collect();
+    let low_mask = key_mask(pb.panels).expect("checked by approximate");
+    let worst = row_bound.iter().copied().fold(0.0, f64::max);
+    let key = key_error_sq(low_mask, big_a as f32, big_b as f32, worst);
+    Some(Approx {
+        row_bound_sq: row_bound.into_iter().map(|e| e + key).collect(),
+        col_bound_sq: col_bound,
+        rows,
+        cols,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::exact_distance_sq;
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64;
+
+    /// Uniform in [-1, 1).
+    fn uniform(rng: &mut Pcg64) -> f32 {
+        (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32 * 2.0 - 1.0
+    }
+
+    /// Sets that stress the quantisation, as (name, dim, a, b).
+    fn adversarial() -> Vec<(&'static str, usize, Vec<f32>, Vec<f32>)> {
+        let mut rng = Pcg64::seed_from_u64(4);
+        let mut rows = |n: usize, dim: usize, scale: f32| -> Vec<f32> {
+            (0..n * dim).map(|_| scale * uniform(&mut rng)).collect()
+        };
+        let mut cases = Vec::new();
+        // Every component at ±max (codes ±127 exactly), and the same rows
+        // with one component moved by a fraction of a step.
+        let signs: Vec<f32> = rows(40, 32, 1.0)
+            .iter()
+            .map(|&x| if x < 0.0 { -0.25 } else { 0.25 })
+            .collect();
+        let mut nudged = signs.clone();
+        for (i, x) in nudged.iter_mut().enumerate().step_by(37) {
+            *x *= 1.0 - 1e-3 * (i % 5) as f32;
+        }
+        cases.push(("at max", 32, signs, nudged));
+        // Many near ties: b is 30 copies of a few rows of a, each moved by
+        // much less than the quantisation error.
+        let a = rows(20, 32, 1.0);
+        let noise = rows(90, 32, 1e-4);
+        let b: Vec<f32> = (0..90)
+            .flat_map(|j| (0..32).map(move |k| (j, k)))
+            .map(|(j, k)| a[(j % 3) * 32 + k] + noise[j * 32 + k])
+            .collect();
+        cases.push(("near ties", 32, a, b));
+        // Zero rows among others, odd dimension.
+        let mut a = rows(30, 7, 1.0);
+        let mut b = rows(25, 7, 1.0);
+        a[7..14].fill(0.0);
+        b[..7].fill(0.0);
+        b[14..21].fill(0.0);
+        cases.push(("zeros", 7, a, b));
+        // Rows of very different norms (1e-3 to 1e3), not unit-normalised.
+        let mut a = rows(50, 64, 1.0);
+        let mut b = rows(60, 64, 1.0);
+        for (r, row) in a
+            .chunks_exact_mut(64)
+            .chain(b.chunks_exact_mut(64))
+            .enumerate()
+        {
+            let s = 10f32.powi((r % 7) as i32 - 3);
+            row.iter_mut().for_each(|x| *x *= s);
+        }
+        cases.push(("mixed norms", 64, a, b));
+        // Large magnitudes (squared norms about 1e26, still in range).
+        cases.push(("large", 128, rows(20, 128, 1e12), rows(33, 128, 1e12)));
+        // Tiny and subnormal values.
+        cases.push(("tiny", 32, rows(20, 32, 1e-30), rows(20, 32, 1e-30)));
+        cases.push(("subnormal", 5, rows(20, 5, 1e-39), rows(21, 5, 1e-39)));
+        // One large component per row, the others small: most quantise to 0.
+        let mut a = rows(40, 32, 1e-3);
+        let mut b = rows(40, 32, 1e-3);
+        for (r, row) in a
+            .chunks_exact_mut(32)
+            .chain(b.chunks_exact_mut(32))
+            .enumerate()
+        {
+            row[r % 32] = 1.0;
+        }
+        cases.push(("one spike", 32, a, b));
+        cases
+    }
+
+    /// The quantisation of one row, plainly: (step, codes).
+    fn quantise(row: &[f32]) -> (f32, Vec<i32>) {
+        let max = row.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+        let step = (max * (1.0 / 127.0)).max(f32::MIN_POSITIVE);
+        let inv = 1.0 / step;
+        let codes = row
+            .iter()
+            .map(|&x| (x * inv).round_ties_even().clamp(-127.0, 127.0) as i32)
+            .collect();
+        (step, codes)
+    }
+
+    /// The squared norm in the order the packing sums (one FMA per value).
+    fn fma_norm_sq(row: &[f32]) -> f32 {
+        row.iter().fold(0.0f32, |n, &x| x.mul_add(x, n))
+    }
+
+    /// Every tile of the int8 pass, as the full `rows_a × panels · NB`
+    /// matrix of approximate squared distances.
+    fn all_tiles(pa: &Panels, pb: &Panels) -> Vec<Vec<f32>> {
+        let mut tiles = QuantTiles { a: pa, b: pb };
+        let mut out = vec![vec![0.0f32; pb.panels * NB]; pa.rows];
+        let mut buf: TileBuf = [[0.0; super::super::TC]; TR];
+        for r0 in (0..pa.rows).step_by(TR) {
+            let live = TR.min(pa.rows - r0);
+            for p0 in (0..pb.panels).step_by(super::super::TP) {
+                let np = super::super::TP.min(pb.panels - p0);
+                tiles.fill(r0, live, p0, np, &mut buf);
+                for r in 0..live {
+                    out[r0 + r][p0 * NB..(p0 + np) * NB].copy_from_slice(&buf[r][..np * NB]);
+                }
+            }
+        }
+        out
+    }
+
+    /// The packing and the VNNI tiles give, bit for bit, the plain
+    /// quantisation's dot products put through [`distance_from_dot`]; padding
+    /// columns are +∞.
+    #[test]
+    fn int8_tiles_equal_the_plain_quantised_distances() {
+        if !available() {
+            return;
+        }
+        for (name, dim, a, b) in adversarial() {
+            // SAFETY: AVX-512F/BW/VL/VNNI detected above.
+            let (pa, pb) = unsafe { (Panels::new(&a, dim, true), Panels::new(&b, dim, false)) };
+            let tiles = all_tiles(&pa, &pb);
+            let qa: Vec<_> = a.chunks_exact(dim).map(quantise).collect();
+            let qb: Vec<_> = b.chunks_exact(dim).map(quantise).collect();
+            for (i, (x, (sa, ca))) in a.chunks_exact(dim).zip(&qa).enumerate() {
+                for (j, (y, (sb, cb))) in b.chunks_exact(dim).zip(&qb).enumerate() {
+                    let dot: i32 = ca.iter().zip(cb).map(|(p, q)| p * q).sum();
+                    let want =
+                        distance_from_dot(dot, *sa, fma_norm_sq(x), -2.0 * sb, fma_norm_sq(y));
+                    assert_eq!(tiles[i][j].to_bits(), want.to_bits(), "{name} ({i}, {j})");
+                }
+                for j in b.len() / dim..pb.panels * NB {
+                    assert_eq!(tiles[i][j], f32::INFINITY, "{name} padding");
+                }
+            }
+        }
+    }
+
+    /// Every approximate distance is within its row's and its column's bound
+    /// of the exact one, on inputs chosen to stress the quantisation; the
+    /// tops the pass keeps are then within the bounds of the exact order
+    /// statistics.
+    #[test]
+    fn int8_bounds_hold_on_adversarial_inputs() {
+        if !available() {
+            return;
+        }
+        for (name, dim, a, b) in adversarial() {
+            let approx = approximate(&a, &b, dim).expect("in range");
+            // SAFETY: AVX-512F/BW/VL/VNNI detected above.
+            let (pa, pb) = unsafe { (Panels::new(&a, dim, true), Panels::new(&b, dim, false)) };
+            let tiles = all_tiles(&pa, &pb);
+            let (rows_a, rows_b) = (a.len() / dim, b.len() / dim);
+            let exact: Vec<Vec<f64>> = a
+                .chunks_exact(dim)
+                .map(|x| {
+                    b.chunks_exact(dim)
+                        .map(|y| exact_distance_sq(x, y))
+                        .collect()
+                })
+                .collect();
+            for i in 0..rows_a {
+                for j in 0..rows_b {
+                    let err = (f64::from(tiles[i][j]) - exact[i][j]).abs();
+                    assert!(
+                        err <= approx.row_bound_sq[i] && err <= approx.col_bound_sq[j],
+                        "{name} ({i}, {j}): {} vs {}",
+                        tiles[i][j],
+                        exact[i][j]
+                    );
+                }
+                let mut sorted = exact[i].clone();
+                sorted.sort_by(f64::total_cmp);
+                let top = approx.rows[i];
+                for k in 0..2.min(rows_b) {
+                    let got = f64::from(top.value_sq[k]);
+                    assert!(
+                        (got - sorted[k]).abs() <= approx.row_bound_sq[i],
+                        "{name} row {i}"
+                    );
+                }
+            }
+            for j in 0..rows_b {
+                let mut sorted: Vec<f64> = exact.iter().map(|r| r[j]).collect();
+                sorted.sort_by(f64::total_cmp);
+                let got = f64::from(approx.cols.first_sq[j]);
+                assert!(
+                    (got - sorted[0]).abs() <= approx.col_bound_sq[j],
+                    "{name} col {j}"
+                );
+            }
+        }
+    }
+
+    /// The bound is useful, not just valid: for unit 32-d rows it stays
+    /// below 0.05 (squared distances span [0, 4]).
+    #[test]
+    fn int8_bound_is_small_for_unit_descriptors() {
+        if !available() {
+            return;
+        }
+        let mut rng = Pcg64::seed_from_u64(9);
+        let mut unit = |n: usize| -> Vec<f32> {
+            let mut v: Vec<f32> = (0..n * 32).map(|_| uniform(&mut rng)).collect();
+            for row in v.chunks_exact_mut(32) {
+                let s = row.iter().map(|x| x * x).sum::<f32>().sqrt();
+                row.iter_mut().for_each(|x| *x /= s);
+            }
+            v
+        };
+        let (a, b) = (unit(100), unit(120));
+        let approx = approximate(&a, &b, 32).expect("in range");
+        let worst = approx
+            .row_bound_sq
+            .iter()
+            .chain(&approx.col_bound_sq)
+            .fold(0.0f64, |m, &x| m.max(x));
+        assert!(worst > 0.0 && worst < 0.05, "{worst}");
+    }
+
+    /// Where the int8 pass cannot bound its error it declines, and the
+    /// caller's f32 kernel runs instead; on this CPU it runs otherwise iff
+    /// the instructions are there.
+    #[test]
+    fn int8_pass_declines_what_it_cannot_bound() {
+        let ordinary = vec![0.5f32; 4 * 32];
+        assert_eq!(approximate(&ordinary, &ordinary, 32).is_some(), available());
+        let wide = vec![0.5f32; 2 * (MAX_DIM + 1)];
+        assert!(approximate(&wide, &wide, MAX_DIM + 1).is_none());
+        // Squared norms of 32e32 > 2^100.
+        let huge = vec![1e16f32; 2 * 32];
+        assert!(approximate(&huge, &ordinary, 32).is_none());
+        assert!(approximate(&ordinary, &huge, 32).is_none());
+    }
+}
