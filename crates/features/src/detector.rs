@@ -123,7 +123,44 @@ pub(crate) fn detect(ii: &Integral, config: &SurfConfig, wrap: bool) -> Vec<Cand
 
 /// Determinant responses of one filter on the sample grid, row by row
 /// (Bay et al. 2008, Eq. 4 of the paper with the area normalisation of §3.3).
+///
+/// Runs a copy compiled with AVX2 where the CPU has it (chosen at run time):
+/// the band arithmetic is integer and the determinant uses separate
+/// multiplies and subtractions (no fused multiply-add), so both copies give
+/// the same bits.
 fn responses(
+    ii: &Integral,
+    filter: usize,
+    step: usize,
+    rows: usize,
+    cols: usize,
+    wrap: bool,
+) -> Vec<f32> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected on this CPU.
+        return unsafe { responses_avx2(ii, filter, step, rows, cols, wrap) };
+    }
+    responses_portable(ii, filter, step, rows, cols, wrap)
+}
+
+/// [`responses_portable`] compiled with AVX2 enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn responses_avx2(
+    ii: &Integral,
+    filter: usize,
+    step: usize,
+    rows: usize,
+    cols: usize,
+    wrap: bool,
+) -> Vec<f32> {
+    responses_portable(ii, filter, step, rows, cols, wrap)
+}
+
+/// The body of [`responses`], inlined into each compiled copy.
+#[inline(always)]
+fn responses_portable(
     ii: &Integral,
     filter: usize,
     step: usize,
@@ -163,6 +200,8 @@ fn responses(
     let mut band_xx = vec![0u32; len];
     let mut band_yy = vec![0u32; len];
     let mut band_xy = vec![0u32; len];
+    // Responses at every column the samples span, when the step is above 1.
+    let mut dense = vec![0f32; if step == 1 { 0 } else { (n - 1) * step + 1 }];
     let (o, k) = (l / 2, l - l / 2);
     let row = |offset: usize| &d[offset + origin..offset + origin + len];
     for r in r_lo..r_hi {
@@ -211,32 +250,25 @@ fn responses(
             let (dxx, dyy, dxy) = (dxx as f32 * norm, dyy as f32 * norm, dxy as f32 * norm);
             dxx * dyy - weight_sq * dxy * dxy
         };
-        if step == 1 {
-            let (pa, pb) = (&band_xx[2 * b + 1..][..n], &band_xx[..n]);
-            let (pc, pd) = (&band_xx[b + k..][..n], &band_xx[b - o..][..n]);
-            let (wa, wb) = (&band_yy[b + l..][..n], &band_yy[b + 1 - l..][..n]);
-            let (qa, qb) = (&band_xy[b + l + 1..][..n], &band_xy[b + 1..][..n]);
-            let (qc, qd) = (&band_xy[b..][..n], &band_xy[b - l..][..n]);
-            for i in 0..n {
-                out_row[i] = det(
-                    pa[i], pb[i], pc[i], pd[i], wa[i], wb[i], qa[i], qb[i], qc[i], qd[i],
-                );
-            }
-        } else {
-            for (i, value) in out_row.iter_mut().enumerate() {
-                let x = b + i * step;
-                *value = det(
-                    band_xx[x + b + 1],
-                    band_xx[x - b],
-                    band_xx[x + k],
-                    band_xx[x - o],
-                    band_yy[x + l],
-                    band_yy[x + 1 - l],
-                    band_xy[x + l + 1],
-                    band_xy[x + 1],
-                    band_xy[x],
-                    band_xy[x - l],
-                );
+        // Every column of the band is evaluated (contiguous, so it
+        // vectorises) and every step-th kept: for the steps of the upper
+        // octaves that is cheaper than a strided scalar loop.
+        let dense_row: &mut [f32] = if step == 1 { out_row } else { &mut dense[..] };
+        let m = dense_row.len();
+        let (pa, pb) = (&band_xx[2 * b + 1..][..m], &band_xx[..m]);
+        let (pc, pd) = (&band_xx[b + k..][..m], &band_xx[b - o..][..m]);
+        let (wa, wb) = (&band_yy[b + l..][..m], &band_yy[b + 1 - l..][..m]);
+        let (qa, qb) = (&band_xy[b + l + 1..][..m], &band_xy[b + 1..][..m]);
+        let (qc, qd) = (&band_xy[b..][..m], &band_xy[b - l..][..m]);
+        for i in 0..m {
+            dense_row[i] = det(
+                pa[i], pb[i], pc[i], pd[i], wa[i], wb[i], qa[i], qb[i], qc[i], qd[i],
+            );
+        }
+        if step > 1 {
+            let out_row = &mut out[r * cols + c_lo..r * cols + c_hi];
+            for (value, &d) in out_row.iter_mut().zip(dense.iter().step_by(step)) {
+                *value = d;
             }
         }
     }
@@ -273,12 +305,21 @@ fn suppress_and_interpolate(
     };
     let col_range = if wrap { 0..cols } else { range(cols, w) };
     let mid = &triple[1].responses;
+    // Columns are scanned in blocks: a block with no response above the
+    // threshold (most of them) is skipped with one vectorised count.
+    const BLOCK: usize = 16;
     for r in range(rows, h) {
-        for c in col_range.clone() {
-            let v = mid[r * cols + c];
-            if v <= threshold {
-                continue;
-            }
+        let row = &mid[r * cols..(r + 1) * cols];
+        let above = |c: usize| row[c] > threshold;
+        let candidates = col_range.clone().step_by(BLOCK).flat_map(|start| {
+            let end = (start + BLOCK).min(col_range.end);
+            let any = row[start..end]
+                .iter()
+                .fold(false, |any, &v| any | (v > threshold));
+            (start..if any { end } else { start }).filter(|&c| above(c))
+        });
+        for c in candidates {
+            let v = row[c];
             let cl = if c == 0 { cols - 1 } else { c - 1 };
             let cr = if c + 1 == cols { 0 } else { c + 1 };
             let cs = [cl, c, cr];
@@ -394,6 +435,11 @@ mod tests {
             for (filter, step) in [(9, 1), (15, 2), (27, 2)] {
                 let (rows, cols) = (47usize.div_ceil(step), 61usize.div_ceil(step));
                 let map = responses(&ii, filter, step, rows, cols, wrap);
+                assert_eq!(
+                    map,
+                    responses_portable(&ii, filter, step, rows, cols, wrap),
+                    "the dispatched copy differs from the portable one"
+                );
                 let b = (filter - 1) / 2;
                 for r in 0..rows {
                     for c in 0..cols {
