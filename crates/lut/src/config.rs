@@ -4,8 +4,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::LutError;
 
-/// Largest supported number of bins per axis. The table holds `2 N³` 16-bit levels
-/// and `N³` 64-bit counts, so N = 256 already needs 192 MiB.
+/// Largest supported number of bins per axis. The table holds `N³` 8-bit levels
+/// and `N³` 64-bit counts, so N = 256 already needs 144 MiB.
 pub const MAX_BINS: u16 = 256;
 
 /// How the third table coordinate `z` is computed from the two elevations.

@@ -24,12 +24,16 @@
 //!   `S_L = exp(max logL − logsumexp logL)`, and the log-odds
 //!   `λ = max − log Σ_{b ≠ argmax} exp(logL_b)` to rank by ([`LutScore`]).
 //!
-//! Departure, for speed only: the vote adds `log h` in 16-bit fixed point
-//! (resolution 2⁻¹¹ nats for typical tables) into exact 32-bit integer sums,
-//! because for N = 128 it reads 32–64 KiB of table per correspondence and is
-//! bound by memory bandwidth. The sums do not depend on the order of the
-//! correspondences or on the instruction set (AVX2 or portable, chosen at
-//! run time).
+//! Departure, for speed only: the vote adds `log h` in 8-bit fixed point
+//! (256 levels over the table's range of `log h`, a power of two per nat:
+//! 2⁻⁵ nats for the synthetic tables, so each term is within 2⁻⁶ nats) into
+//! exact integer sums, because for N = 128 it reads N² = 16 KiB of table per
+//! correspondence and the table (2 MiB) should stay near the core. Against
+//! the 16-bit table of format version 1, λ moves by 0.06–0.11 nats on
+//! average on the synthetic pairs (test
+//! `eight_bit_rounding_against_the_sixteen_bit_table`). The sums do not
+//! depend on the order of the correspondences or on the instruction set
+//! (AVX-512, AVX2 or portable, chosen at run time).
 //!
 //! Inputs: binned correspondences ([`BinnedCorrespondence`], made once per
 //! keypoint and correspondence by [`LutBinning`]) and, for training,

@@ -1,12 +1,12 @@
 //! The trained table: `log h` over `(X, Y, Z)`, its header and its file
 //! format.
 //!
-//! # File layout (format version 1, all integers and floats little-endian)
+//! # File layout (format version 2, all integers and floats little-endian)
 //!
 //! | offset | size | field |
 //! |---|---|---|
 //! | 0 | 8 | magic `b"VSIMLUT\0"` |
-//! | 8 | 4 | format version, u32 (= 1) |
+//! | 8 | 4 | format version, u32 (= 2) |
 //! | 12 | 4 | N, u32 |
 //! | 16 | 4 | z definition tag, u32 (1 = `tan_elevation_atan2`, 2 = `elevation_atan2`) |
 //! | 20 | 8 | α, f64 |
@@ -20,6 +20,11 @@
 //!
 //! The raw counts are stored, not `log h`: the file stays exact, and `log h`
 //! is recomputed on load by the same code that computed it after training.
+//!
+//! Version 2 has the layout of version 1; it was bumped when the vote moved
+//! from 16-bit to 8-bit levels, which changes scores by rounding, so that a
+//! file (or anything keyed on its bytes) from the 16-bit build is not taken
+//! for one of this build.
 
 use std::fmt;
 
@@ -28,7 +33,7 @@ use crate::{LutBinning, LutConfig, LutError, ZDefinition};
 /// The first eight bytes of a table file.
 pub const MAGIC: [u8; 8] = *b"VSIMLUT\0";
 /// The table file format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 const HEADER_LEN: usize = 92;
 const CHECKSUM_LEN: usize = 4;
 
@@ -84,23 +89,96 @@ pub struct LutTable {
     pub(crate) header: LutHeader,
     /// `counts[(X · N + Y) · N + Z]`.
     counts: Vec<u64>,
-    /// `log h` in fixed point, `q = round((log h − offset) · scale)`, laid
-    /// out as `[Z][X][Y′]` with `Y′ in 0..2N` and
-    /// `quantised[Z][X][Y′] = q(X, Y′ mod N, Z)`, so that the cyclic run over
-    /// Θ of the vote is one contiguous slice, and the rows one correspondence
-    /// reads for successive Φ (X falling by one) are neighbours in memory.
+    /// `log h` as 8-bit costs, `cost = round((offset − log h) · scale)` in
+    /// `0..=255` (the vote adds the level `−cost`), laid out as `[Z][R][E]`
+    /// with `R = (−X) mod N` and `E = (Y − X) mod N`.
     ///
-    /// Departure from a plain float table, for speed: the vote reads N² table
-    /// entries per correspondence (64 KiB of f32 for N = 128), so it is bound
-    /// by memory bandwidth; 16-bit entries halve that, and integer sums are
-    /// exact, so the vote does not depend on the order of the
-    /// correspondences or on the instruction set.
-    pub(crate) quantised: Vec<i16>,
+    /// Why this layout: a correspondence `(A_i, A_j, Z)` adds to pose
+    /// `(Φ, Θ)` the entry at `R = (Φ − A_i) mod N`, `E = (Θ + D) mod N` with
+    /// `D = (A_j − A_i) mod N`, so its whole contribution is slab `Z`
+    /// shifted cyclically by `A_i` rows and `D` columns: the vote reads each
+    /// slab it needs front to back, one row per Φ, and the column shift is
+    /// the same for every row.
+    ///
+    /// Why 8 bits: for N = 128 the vote reads N² entries per correspondence;
+    /// at one byte each the table is 2 MiB (the L2 size) instead of 4 MiB,
+    /// and the vote moves half the bytes. Integer sums stay exact, so the
+    /// vote does not depend on the order of the correspondences or on the
+    /// instruction set. The price is rounding: each term is within half a
+    /// level, `0.5 / scale` nats, of `log h`.
+    ///
+    /// For N ≤ [`DOUBLED_ROWS_MAX_N`] each slab holds its N rows twice
+    /// (`2N` rows, row `R′` equal to row `R′ mod N`), so that the rows of
+    /// Φ = 0..N for any `A_i` are one contiguous run (the AVX-512 kernel
+    /// keeps the whole grid in registers); it costs 8 KiB for N = 16.
+    pub(crate) costs: CacheAligned,
+    /// Bytes from one slab to the next: `N²`, or `2N²` with doubled rows.
+    pub(crate) slab_stride: usize,
     /// The largest `log h` of the table, nats.
     pub(crate) offset: f64,
-    /// Fixed-point levels per nat, a power of two (2¹¹ for typical tables:
-    /// a resolution of 0.0005 nats).
+    /// Cost levels per nat, a power of two: the largest that maps the range
+    /// of `log h` onto `0..=255`, so the resolution is at most `range / 127.5`
+    /// nats (2⁻⁵ nats for a range of 5 nats).
     pub(crate) scale: f64,
+}
+
+/// Largest N whose slabs are stored with doubled rows.
+pub(crate) const DOUBLED_ROWS_MAX_N: usize = 16;
+
+/// A byte buffer whose start is 64-byte aligned (one cache line), so that
+/// each 64-byte vector load of a table row touches one line, with
+/// [`PAD_BEFORE`] zero bytes before it and [`PAD_AFTER`] after it, so that
+/// a kernel may load a whole vector that straddles the buffer's ends (and
+/// discard the bytes outside) with plain bounds-checked slices.
+#[derive(Debug)]
+pub(crate) struct CacheAligned {
+    storage: Vec<u8>,
+    start: usize,
+    len: usize,
+}
+
+/// Zero bytes before the data of a [`CacheAligned`].
+pub(crate) const PAD_BEFORE: usize = 128;
+/// Zero bytes after the data of a [`CacheAligned`].
+pub(crate) const PAD_AFTER: usize = 64;
+
+impl CacheAligned {
+    fn zeroed(len: usize) -> Self {
+        let storage = vec![0u8; PAD_BEFORE + len + PAD_AFTER + 63];
+        let start = PAD_BEFORE + (64 - storage.as_ptr() as usize % 64) % 64;
+        Self {
+            storage,
+            start,
+            len,
+        }
+    }
+
+    pub(crate) fn as_slice(&self) -> &[u8] {
+        &self.storage[self.start..self.start + self.len]
+    }
+
+    /// The data with its padding: the data start at index [`PAD_BEFORE`].
+    pub(crate) fn padded(&self) -> &[u8] {
+        &self.storage[self.start - PAD_BEFORE..self.start + self.len + PAD_AFTER]
+    }
+
+    fn as_mut_slice(&mut self) -> &mut [u8] {
+        &mut self.storage[self.start..self.start + self.len]
+    }
+}
+
+impl Clone for CacheAligned {
+    fn clone(&self) -> Self {
+        let mut copy = Self::zeroed(self.len);
+        copy.as_mut_slice().copy_from_slice(self.as_slice());
+        copy
+    }
+}
+
+impl PartialEq for CacheAligned {
+    fn eq(&self, other: &Self) -> bool {
+        self.as_slice() == other.as_slice()
+    }
 }
 
 impl LutTable {
@@ -114,9 +192,9 @@ impl LutTable {
         let min_count = counts.iter().copied().min().expect("N³ ≥ 8 counts");
         let offset = log_h(max_count);
         let range = offset - log_h(min_count);
-        // The largest power of two that maps the range onto 0..=−32767.
+        // The largest power of two that maps the range onto 0..=255.
         let scale_log2 = if range > 0.0 {
-            (f64::from(i16::MAX) / range)
+            (f64::from(u8::MAX) / range)
                 .log2()
                 .floor()
                 .clamp(-16.0, 14.0)
@@ -124,23 +202,28 @@ impl LutTable {
             14.0
         };
         let scale = scale_log2.exp2();
-        let mut quantised = vec![0i16; 2 * n * n * n];
+        let rows = if n <= DOUBLED_ROWS_MAX_N { 2 * n } else { n };
+        let slab_stride = rows * n;
+        let mut costs = CacheAligned::zeroed(n * slab_stride);
+        let slabs = costs.as_mut_slice();
         for x in 0..n {
             for y in 0..n {
                 for z in 0..n {
-                    let level = ((log_h(counts[(x * n + y) * n + z]) - offset) * scale).round();
-                    // In [−32767, 0] by the choice of scale.
-                    let level = level.clamp(-f64::from(i16::MAX), 0.0) as i16;
-                    let row = (z * n + x) * 2 * n;
-                    quantised[row + y] = level;
-                    quantised[row + y + n] = level;
+                    let cost = ((offset - log_h(counts[(x * n + y) * n + z])) * scale).round();
+                    // In [0, 255] by the choice of scale.
+                    let cost = cost.clamp(0.0, f64::from(u8::MAX)) as u8;
+                    let e = (y + n - x) % n;
+                    for r in ((n - x) % n..rows).step_by(n) {
+                        slabs[z * slab_stride + r * n + e] = cost;
+                    }
                 }
             }
         }
         Self {
             header,
             counts,
-            quantised,
+            costs,
+            slab_stride,
             offset,
             scale,
         }
@@ -178,11 +261,13 @@ impl LutTable {
         Some((count as f64 + self.header.alpha).ln() - log_total(&self.header))
     }
 
-    /// The fixed-point level the vote adds for `(X, Y, Z)`.
+    /// The fixed-point level (`−cost`) the vote adds for `(X, Y, Z)`.
     #[cfg(test)]
     pub(crate) fn level(&self, x: u16, y: u16, z: u16) -> i16 {
         let n = usize::from(self.header.n_bins);
-        self.quantised[(usize::from(z) * n + usize::from(x)) * 2 * n + usize::from(y)]
+        let (x, y, z) = (usize::from(x), usize::from(y), usize::from(z));
+        let (r, e) = ((n - x) % n, (y + n - x) % n);
+        -i16::from(self.costs.as_slice()[z * self.slab_stride + r * n + e])
     }
 
     /// The `log h` value of a fixed-point sum of `terms` levels, nats.

@@ -168,11 +168,16 @@ fn quantised_table_is_within_half_a_level_of_log_h() {
     for n_bins in [2, 16] {
         let table = random_table(n_bins, 21);
         let half_level = 0.5 / table.scale;
-        assert!(
-            table.scale >= 1024.0,
-            "resolution {} nats",
-            1.0 / table.scale
-        );
+        // The largest power of two that maps the range onto 0..=255: the
+        // range spans more than 127.5 levels and at most 255.
+        let range = (0..n_bins)
+            .flat_map(|x| (0..n_bins).flat_map(move |y| (0..n_bins).map(move |z| (x, y, z))))
+            .map(|(x, y, z)| table.log_h(x, y, z).expect("in range"))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+                (lo.min(v), hi.max(v))
+            });
+        let levels = (range.1 - range.0) * table.scale;
+        assert!(levels > 127.5 && levels <= 255.0, "{levels} levels");
         for x in 0..n_bins {
             for y in 0..n_bins {
                 for z in 0..n_bins {
@@ -218,30 +223,35 @@ fn vote_matches_the_formula() {
 }
 
 #[test]
-fn portable_and_avx2_kernels_agree_bit_for_bit() {
-    let kernels = [Kernel::Portable, Kernel::detect()];
-    if kernels[1] == Kernel::Portable {
-        eprintln!("no AVX2 on this CPU: only the portable kernel is checked");
-    }
-    for n_bins in [12, 16, 128] {
+fn all_kernels_agree_bit_for_bit() {
+    let kernels = Kernel::all_available();
+    eprintln!("kernels checked: {kernels:?}");
+    for n_bins in [12, 16, 20, 64, 128] {
         let table = random_table(n_bins, 100 + u64::from(n_bins));
         let mut rng = Pcg64::seed_from_u64(4);
-        for count in [0, 3, 50, 200] {
+        // 600 correspondences span three 16-bit blocks.
+        for count in [0, 3, 50, 200, 600] {
             let correspondences = random_correspondences(&mut rng, n_bins, count);
-            let [(score_a, levels_a), (score_b, levels_b)] = kernels.map(|kernel| {
-                let mut scratch = LutScratch::default();
-                let score = table
-                    .score_with(kernel, &correspondences, &mut scratch)
-                    .expect("bins in range");
-                (score, scratch.levels().to_vec())
-            });
-            assert_eq!(levels_a, levels_b);
-            assert_eq!(score_a.similarity.to_bits(), score_b.similarity.to_bits());
-            assert_eq!(score_a.log_odds.to_bits(), score_b.log_odds.to_bits());
-            assert_eq!(
-                (score_a.theta_bin, score_a.phi_bin),
-                (score_b.theta_bin, score_b.phi_bin)
-            );
+            let results: Vec<_> = kernels
+                .iter()
+                .map(|&kernel| {
+                    let mut scratch = LutScratch::default();
+                    let score = table
+                        .score_with(kernel, &correspondences, &mut scratch)
+                        .expect("bins in range");
+                    (score, scratch.levels().to_vec())
+                })
+                .collect();
+            let (score_a, levels_a) = &results[0];
+            for (score_b, levels_b) in &results[1..] {
+                assert_eq!(levels_a, levels_b);
+                assert_eq!(score_a.similarity.to_bits(), score_b.similarity.to_bits());
+                assert_eq!(score_a.log_odds.to_bits(), score_b.log_odds.to_bits());
+                assert_eq!(
+                    (score_a.theta_bin, score_a.phi_bin),
+                    (score_b.theta_bin, score_b.phi_bin)
+                );
+            }
         }
     }
 }
@@ -389,15 +399,18 @@ fn a_flipped_byte_is_detected() {
         LutTable::from_bytes(&bytes[..bytes.len() - 1]),
         Err(LutError::ChecksumMismatch { .. })
     ));
-    let mut wrong_version = bytes.clone();
-    wrong_version[8] = 2;
-    assert!(matches!(
-        LutTable::from_bytes(&wrong_version),
-        Err(LutError::UnsupportedVersion {
-            found: 2,
-            expected: 1
-        })
-    ));
+    // Version 1 (the 16-bit build) is refused too.
+    for old in [1u8, 3] {
+        let mut wrong_version = bytes.clone();
+        wrong_version[8] = old;
+        assert!(
+            matches!(
+                LutTable::from_bytes(&wrong_version),
+                Err(LutError::UnsupportedVersion { found, expected: 2 }) if found == u32::from(old)
+            ),
+            "version {old}"
+        );
+    }
     let mut wrong_magic = bytes;
     wrong_magic[0] = b'X';
     assert!(matches!(
@@ -744,5 +757,149 @@ fn rotation_posterior_matches_its_definition() {
             );
             assert!(got.similarity >= 1.0 / f64::from(n_bins) - 1e-12 && got.similarity <= 1.0);
         }
+    }
+}
+
+/// The level of `(x, y, z)` by the quantisation rule of `LutTable`, from
+/// the exact `log h`, its offset and scale: `−round((offset − log h) · scale)`.
+fn naive_level(table: &LutTable, x: u16, y: u16, z: u16) -> f64 {
+    let log_h = table.log_h(x, y, z).expect("in range");
+    -((table.offset - log_h) * table.scale).round()
+}
+
+#[test]
+fn every_kernel_matches_a_naive_f64_vote_on_the_quantised_table() {
+    let mut rng = Pcg64::seed_from_u64(41);
+    for n_bins in [16u16, 20, 128] {
+        let table = random_table(n_bins, 300 + u64::from(n_bins));
+        let n = n_bins;
+        // The stored levels follow the rule, wherever the layout puts them.
+        for _ in 0..2_000 {
+            let (x, y, z) = (
+                rng.random_range(0..n),
+                rng.random_range(0..n),
+                rng.random_range(0..n),
+            );
+            assert_eq!(
+                f64::from(table.level(x, y, z)),
+                naive_level(&table, x, y, z)
+            );
+        }
+        for count in [1usize, 50, 300] {
+            let c = random_correspondences(&mut rng, n_bins, count);
+            // Eq. 4.3 per pose, in f64, on the quantised values.
+            let mut naive = Vec::with_capacity(usize::from(n) * usize::from(n));
+            for phi in 0..n {
+                for theta in 0..n {
+                    naive.push(
+                        c.iter()
+                            .map(|c| {
+                                let x = (c.a_i + n - phi) % n;
+                                let y = (c.a_j + theta + n - phi) % n;
+                                naive_level(&table, x, y, c.z) / table.scale + table.offset
+                            })
+                            .sum::<f64>(),
+                    );
+                }
+            }
+            let exact = direct_log_likelihood(&table, &c);
+            for kernel in Kernel::all_available() {
+                let mut scratch = LutScratch::default();
+                table
+                    .score_with(kernel, &c, &mut scratch)
+                    .expect("bins in range");
+                for (i, &level) in scratch.levels().iter().enumerate() {
+                    let got = table.log_likelihood_of(level, count);
+                    // Only f64 rounding of the naive sum separates them.
+                    assert!(
+                        (got - naive[i]).abs() <= 1e-9 * (1.0 + naive[i].abs()),
+                        "{kernel:?} N = {n_bins}, {count}: {got} vs {}",
+                        naive[i]
+                    );
+                    // And each term is within half a level of log h.
+                    let rounding = count as f64 * 0.5 / table.scale;
+                    assert!((got - exact[i]).abs() <= rounding * (1.0 + 1e-9) + 1e-9);
+                }
+            }
+        }
+    }
+}
+
+/// What the 16-bit table of format version 1 gave: `log h` rounded to the
+/// largest power-of-two scale that maps its range onto 0..=32767, the vote
+/// in f64 and the textbook summary.
+fn sixteen_bit_summary(table: &LutTable, c: &[BinnedCorrespondence]) -> (usize, f64, f64, f64) {
+    let n = table.n_bins();
+    let log_h = |x, y, z| table.log_h(x, y, z).expect("in range");
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for x in 0..n {
+        for y in 0..n {
+            for z in 0..n {
+                lo = lo.min(log_h(x, y, z));
+                hi = hi.max(log_h(x, y, z));
+            }
+        }
+    }
+    let scale = (32767.0 / (hi - lo))
+        .log2()
+        .floor()
+        .clamp(-16.0, 14.0)
+        .exp2();
+    let mut grid = Vec::with_capacity(usize::from(n) * usize::from(n));
+    for phi in 0..n {
+        for theta in 0..n {
+            grid.push(
+                c.iter()
+                    .map(|c| {
+                        let (x, y) = ((c.a_i + n - phi) % n, (c.a_j + theta + n - phi) % n);
+                        ((log_h(x, y, c.z) - hi) * scale).round() / scale + hi
+                    })
+                    .sum::<f64>(),
+            );
+        }
+    }
+    let (argmax, similarity, log_odds) = reference_summary(&grid);
+    (argmax, similarity, log_odds, scale)
+}
+
+#[test]
+fn eight_bit_rounding_against_the_sixteen_bit_table() {
+    for (n_bins, pairs) in [(16u16, 300u64), (128, 60)] {
+        let table = trained(n_bins);
+        let binning = table.binning();
+        let model = SceneModel::default();
+        let mut scratch = LutScratch::default();
+        let (mut max_dl, mut sum_dl, mut max_ds, mut sum_ds, mut same_bin) =
+            (0f64, 0.0, 0f64, 0.0, 0);
+        let mut scale16 = 0.0;
+        for index in 0..pairs {
+            let pair = scene_pair(&model, TEST_SEED + 2, index);
+            let c = bin_scene(&binning, &pair);
+            let score = table.score_into(&c, &mut scratch).expect("bins in range");
+            let (argmax, similarity, log_odds, scale) = sixteen_bit_summary(table, &c);
+            scale16 = scale;
+            let dl = (score.log_odds - log_odds).abs();
+            let ds = (score.similarity - similarity).abs();
+            (max_dl, sum_dl) = (max_dl.max(dl), sum_dl + dl);
+            (max_ds, sum_ds) = (max_ds.max(ds), sum_ds + ds);
+            let bin =
+                usize::from(score.phi_bin) * usize::from(n_bins) + usize::from(score.theta_bin);
+            same_bin += usize::from(bin == argmax);
+            // Each of the n terms of every pose moves by at most half a
+            // level of either table, and λ moves by at most twice that.
+            let bound = 2.0 * c.len() as f64 * (0.5 / table.scale + 0.5 / scale) + 1e-6;
+            assert!(
+                dl <= bound,
+                "LUT{n_bins} pair {index}: |Δλ| = {dl} > {bound}"
+            );
+        }
+        eprintln!(
+            "LUT{n_bins}, 8-bit (scale {}) vs 16-bit (scale {scale16}) over {pairs} pairs: \
+             |Δλ| max {max_dl:.4} mean {:.4} nats, |ΔS_L| max {max_ds:.2e} mean {:.2e}, \
+             same ML bin {same_bin}/{pairs}",
+            table.scale,
+            sum_dl / pairs as f64,
+            sum_ds / pairs as f64
+        );
     }
 }

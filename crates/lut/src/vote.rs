@@ -1,31 +1,45 @@
 //! The per-pair vote over all N² poses (Eq. 4.3) and the similarity
 //! (Eq. 4.5) with its log-odds.
 //!
-//! For a fixed correspondence and a fixed Φ the values over Θ = 0..N−1 are
-//! `h[(A_i − Φ) mod N, (A_j + Θ − Φ) mod N, Z]`, a cyclic run along Y. The
-//! table stores Y doubled, so the run is one contiguous slice and the vote
-//! is N contiguous vector adds of length N per correspondence. The kernel
-//! loops Φ outermost and keeps one accumulator row of N 32-bit integers
-//! (16 AVX registers for N = 128) while it walks the correspondences.
+//! In the table's `[Z][R][E]` layout (see `LutTable`) a correspondence
+//! `(A_i, A_j, Z)` adds to pose `(Φ, Θ)` the entry at row
+//! `R = (Φ − A_i) mod N` and column `E = (Θ + D) mod N`, `D = (A_j − A_i)
+//! mod N`: its whole contribution is slab `Z` shifted cyclically by `A_i`
+//! rows and `D` columns. The vote walks the correspondences, reads each one's
+//! slab front to back (sequential, so the hardware prefetcher streams it)
+//! and adds row `R` into grid row `Φ = (R + A_i) mod N`, rotated by `D`.
 //!
-//! Departure from a float accumulator: the table holds `log h` in 16-bit
-//! fixed point (see `LutTable`), because the vote reads N² entries per
-//! correspondence and is bound by memory bandwidth for N = 128. The sums
-//! are exact integers, so they do not depend on the order of the
-//! correspondences, and the summary works on exact differences.
+//! Departure from a float accumulator, for speed: the table holds `log h` as
+//! 8-bit costs (see `LutTable`), and a block of up to 257 correspondences is
+//! summed in 16-bit integers (`255 · 257 = 65535`, so they cannot overflow;
+//! N² of them, 32 KiB for N = 128, stay in L1), then subtracted from 32-bit
+//! level sums. The sums are exact integers, so they do not depend on the
+//! order of the correspondences, and the summary works on exact differences.
 //!
-//! The kernel is compiled twice: for the baseline target and, on x86-64,
-//! with AVX2 enabled, chosen at run time. Both compute the same integers and
-//! the same IEEE operations in the same order (no fused multiply-add, no
-//! reassociation), so their results are identical bit for bit.
+//! The kernel is compiled three times: for the baseline target, with AVX2,
+//! and with AVX-512 (F, BW, DQ, VBMI), chosen at run time. The AVX-512 copy has
+//! hand-written inner loops for the presets: for N = 128 one masked byte
+//! permute (`vpermt2b`) rotates a 128-byte row by `D` and widens 32 entries
+//! to 16 bits at once; for N = 16 the whole grid lives in eight registers and
+//! one masked in-lane shuffle (`vpshufb`) rotates and widens four rows. All
+//! copies compute the same integers and the same IEEE operations in the same
+//! order (no fused multiply-add, no reassociation), so their results are
+//! identical bit for bit.
 
 use dataset::RelativePose;
 
 use crate::{BinnedCorrespondence, LutError, LutTable, PoseBin};
 
-/// Most correspondences one vote takes: `32767 · 65536 < 2³¹`, so the
-/// 32-bit sums cannot overflow.
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+
+/// Most correspondences one vote takes: `255 · 65536 < 2³¹`, so the 32-bit
+/// level sums cannot overflow.
 pub const MAX_CORRESPONDENCES: usize = 65_536;
+
+/// Correspondences summed in 16-bit integers before they are moved into the
+/// 32-bit sums: `255 · 257 = 65535 = u16::MAX`.
+const BLOCK: usize = 257;
 
 /// The LUT measure's result for one pair.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -49,10 +63,58 @@ pub struct LutScore {
 /// the buffer has grown to N² entries. One per thread.
 #[derive(Clone, Debug, Default)]
 pub struct LutScratch {
+    /// Level sums (`−` summed costs), index `Φ · N + Θ`.
     levels: Vec<i32>,
-    /// The table offset of every correspondence's run for every Φ, index
-    /// `k · N + Φ`.
-    starts: Vec<u32>,
+    /// The cost sums of the current block of correspondences, same index.
+    block: Vec<u16>,
+    /// The current block's correspondences as the AVX-512 N = 128 kernel
+    /// reads them.
+    streams: Vec<Stream>,
+}
+
+/// One correspondence as the AVX-512 N = 128 kernel reads it: the index of
+/// its slab in the padded costs, `A_i`, the offsets of the grid half that
+/// does not wrap (`plain`) and of the one that does (`wrap`), the blend
+/// mask of the latter, and whether the low half (Θ < 64) is the plain one.
+#[derive(Clone, Debug)]
+pub(crate) struct Stream {
+    pub(crate) slab: usize,
+    pub(crate) a_i: usize,
+    pub(crate) plain: usize,
+    pub(crate) wrap: usize,
+    pub(crate) from_first: u64,
+    pub(crate) low_plain: bool,
+}
+
+/// The table's slabs as the kernels read them.
+#[derive(Clone, Copy)]
+pub(crate) struct Slabs<'a> {
+    /// N.
+    pub(crate) n: usize,
+    /// The costs, `[Z][R][E]`, `stride` bytes per slab.
+    pub(crate) costs: &'a [u8],
+    /// `costs` with `table::PAD_BEFORE` bytes before and `table::PAD_AFTER`
+    /// after.
+    pub(crate) padded: &'a [u8],
+    /// `N²`, or `2N²` when each slab holds its rows twice.
+    pub(crate) stride: usize,
+}
+
+impl<'a> Slabs<'a> {
+    /// Slab `z`: `stride` bytes, rows of N.
+    #[inline(always)]
+    pub(crate) fn slab(&self, z: u16) -> &'a [u8] {
+        let start = usize::from(z) * self.stride;
+        &self.costs[start..start + self.stride]
+    }
+}
+
+/// The row shift `A_i` and the column shift `D = (A_j − A_i) mod N` of a
+/// correspondence.
+#[inline(always)]
+pub(crate) fn shifts(n: usize, c: &BinnedCorrespondence) -> (usize, usize) {
+    let a_i = usize::from(c.a_i);
+    (a_i, (usize::from(c.a_j) + n - a_i) % n)
 }
 
 /// Which compiled copy of the kernel runs.
@@ -63,60 +125,178 @@ pub(crate) enum Kernel {
     /// Compiled with AVX2 enabled; only constructed after detecting AVX2.
     #[cfg(target_arch = "x86_64")]
     Avx2,
+    /// Compiled with AVX-512 F, BW, DQ and VBMI enabled, with hand-written inner
+    /// loops for N = 16 and 128; only constructed after detecting them.
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
 }
 
 impl Kernel {
     /// The fastest kernel this CPU runs.
     pub(crate) fn detect() -> Self {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            return Kernel::Avx2;
+        {
+            if avx512::detected() {
+                return Kernel::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Kernel::Avx2;
+            }
         }
         Kernel::Portable
     }
 
-    /// Writes the level sums into `out` (length N², index `Φ · N + Θ`) and
-    /// summarises them.
+    /// Every kernel this CPU runs, the portable one first.
+    #[cfg(test)]
+    pub(crate) fn all_available() -> Vec<Self> {
+        let mut kernels = vec![Kernel::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                kernels.push(Kernel::Avx2);
+            }
+            if avx512::detected() {
+                kernels.push(Kernel::Avx512);
+            }
+        }
+        kernels
+    }
+
+    /// Writes the level sums into `scratch` (length N², index `Φ · N + Θ`)
+    /// and summarises them.
     pub(crate) fn score(
         self,
-        n: usize,
-        table: &[i16],
+        slabs: &Slabs<'_>,
         corr: &[BinnedCorrespondence],
         scratch: &mut LutScratch,
         scale: f64,
     ) -> Summary {
         match self {
-            Kernel::Portable => score_portable(n, table, corr, scratch, scale),
+            Kernel::Portable => score_portable(slabs, corr, scratch, scale),
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Avx2` is only constructed after detecting AVX2.
-            Kernel::Avx2 => unsafe { score_avx2(n, table, corr, scratch, scale) },
+            Kernel::Avx2 => unsafe { score_avx2(slabs, corr, scratch, scale) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Avx512` is only constructed after detecting its features.
+            Kernel::Avx512 => unsafe { avx512::score(slabs, corr, scratch, scale) },
         }
     }
-}
 
-impl Kernel {
     /// Writes the level sums into `scratch` (length N², index `Φ · N + Θ`)
     /// without summarising them.
     pub(crate) fn vote(
         self,
-        n: usize,
-        table: &[i16],
+        slabs: &Slabs<'_>,
         corr: &[BinnedCorrespondence],
         scratch: &mut LutScratch,
     ) {
         match self {
-            Kernel::Portable => vote_any(n, table, corr, scratch),
+            Kernel::Portable => vote_portable(slabs, corr, scratch),
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Avx2` is only constructed after detecting AVX2.
-            Kernel::Avx2 => unsafe { vote_avx2(n, table, corr, scratch) },
+            Kernel::Avx2 => unsafe { vote_avx2(slabs, corr, scratch) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Avx512` is only constructed after detecting its features.
+            Kernel::Avx512 => unsafe { avx512::vote(slabs, corr, scratch) },
         }
     }
 }
 
+fn score_portable(
+    slabs: &Slabs<'_>,
+    corr: &[BinnedCorrespondence],
+    scratch: &mut LutScratch,
+    scale: f64,
+) -> Summary {
+    vote_portable(slabs, corr, scratch);
+    summarise(slabs.n, &scratch.levels, scale)
+}
+
+fn vote_portable(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &mut LutScratch) {
+    vote_generic(slabs, corr, scratch);
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn vote_avx2(n: usize, table: &[i16], corr: &[BinnedCorrespondence], scratch: &mut LutScratch) {
-    vote_any(n, table, corr, scratch);
+fn score_avx2(
+    slabs: &Slabs<'_>,
+    corr: &[BinnedCorrespondence],
+    scratch: &mut LutScratch,
+    scale: f64,
+) -> Summary {
+    vote_generic(slabs, corr, scratch);
+    summarise(slabs.n, &scratch.levels, scale)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn vote_avx2(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &mut LutScratch) {
+    vote_generic(slabs, corr, scratch);
+}
+
+/// The vote in blocks of [`BLOCK`] correspondences: `add_block` adds one
+/// block's costs into a zeroed 16-bit grid (with a buffer of its own), which
+/// is then subtracted from the 32-bit level sums.
+#[inline(always)]
+pub(crate) fn vote_blocks(
+    n: usize,
+    corr: &[BinnedCorrespondence],
+    scratch: &mut LutScratch,
+    mut add_block: impl FnMut(&[BinnedCorrespondence], &mut [u16], &mut Vec<Stream>),
+) {
+    let cells = n * n;
+    scratch.levels.clear();
+    scratch.levels.resize(cells, 0);
+    scratch.block.resize(cells, 0);
+    for block in corr.chunks(BLOCK) {
+        scratch.block.fill(0);
+        add_block(block, &mut scratch.block, &mut scratch.streams);
+        for (level, &cost) in scratch.levels.iter_mut().zip(&scratch.block) {
+            *level -= i32::from(cost);
+        }
+    }
+}
+
+/// [`vote_blocks`] with the portable inner loop, N known at compile time
+/// for the presets and their neighbours.
+#[inline(always)]
+fn vote_generic(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &mut LutScratch) {
+    let n = slabs.n;
+    vote_blocks(n, corr, scratch, |block, acc, _| match n {
+        16 => add_block_generic(16, slabs, block, acc),
+        32 => add_block_generic(32, slabs, block, acc),
+        64 => add_block_generic(64, slabs, block, acc),
+        128 => add_block_generic(128, slabs, block, acc),
+        _ => add_block_generic(n, slabs, block, acc),
+    });
+}
+
+/// Adds each correspondence's shifted slab (see the module docs) to `acc`:
+/// row `R` goes to grid row `(R + A_i) mod N`, its entries `D..N` to columns
+/// `0..N − D` and its entries `0..D` to the rest.
+#[inline(always)]
+pub(crate) fn add_block_generic(
+    n: usize,
+    slabs: &Slabs<'_>,
+    corr: &[BinnedCorrespondence],
+    acc: &mut [u16],
+) {
+    for c in corr {
+        let (a_i, d) = shifts(n, c);
+        let slab = slabs.slab(c.z);
+        for (r, row) in slab.chunks_exact(n).take(n).enumerate() {
+            let phi = (r + a_i) % n;
+            let acc_row = &mut acc[phi * n..(phi + 1) * n];
+            let (first, rest) = acc_row.split_at_mut(n - d);
+            // No overflow: a block sums at most 257 costs of at most 255.
+            for (a, &cost) in first.iter_mut().zip(&row[d..]) {
+                *a += u16::from(cost);
+            }
+            for (a, &cost) in rest.iter_mut().zip(&row[..d]) {
+                *a += u16::from(cost);
+            }
+        }
+    }
 }
 
 /// The best rotation bin of a level grid with Φ summed out.
@@ -175,117 +355,6 @@ pub(crate) fn summarise_rotation(n: usize, grid: &[i32], scale: f64) -> (usize, 
     (best, similarity_from_log_odds(log_odds), log_odds)
 }
 
-fn score_portable(
-    n: usize,
-    table: &[i16],
-    corr: &[BinnedCorrespondence],
-    scratch: &mut LutScratch,
-    scale: f64,
-) -> Summary {
-    vote_any(n, table, corr, scratch);
-    summarise(n, &scratch.levels, scale)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn score_avx2(
-    n: usize,
-    table: &[i16],
-    corr: &[BinnedCorrespondence],
-    scratch: &mut LutScratch,
-    scale: f64,
-) -> Summary {
-    vote_any(n, table, corr, scratch);
-    summarise(n, &scratch.levels, scale)
-}
-
-/// Dispatches to a kernel with N known at compile time for the presets.
-#[inline(always)]
-fn vote_any(n: usize, table: &[i16], corr: &[BinnedCorrespondence], scratch: &mut LutScratch) {
-    scratch.levels.resize(n * n, 0);
-    scratch.starts.resize(n * corr.len(), 0);
-    match n {
-        16 => {
-            fill_starts::<16>(corr, &mut scratch.starts);
-            vote_fixed::<16>(table, &scratch.starts, &mut scratch.levels);
-        }
-        32 => {
-            fill_starts::<32>(corr, &mut scratch.starts);
-            vote_fixed::<32>(table, &scratch.starts, &mut scratch.levels);
-        }
-        64 => {
-            fill_starts::<64>(corr, &mut scratch.starts);
-            vote_fixed::<64>(table, &scratch.starts, &mut scratch.levels);
-        }
-        128 => {
-            fill_starts::<128>(corr, &mut scratch.starts);
-            vote_fixed::<128>(table, &scratch.starts, &mut scratch.levels);
-        }
-        _ => {
-            for (c, starts) in corr.iter().zip(scratch.starts.chunks_exact_mut(n)) {
-                for (phi, start) in starts.iter_mut().enumerate() {
-                    *start = run_start(n, c, phi) as u32;
-                }
-            }
-            vote_dynamic(n, table, &scratch.starts, &mut scratch.levels);
-        }
-    }
-}
-
-/// The run starts of every correspondence for every Φ, index `k · N + Φ`:
-/// one pass of index arithmetic per correspondence, vectorised over Φ, that
-/// keeps it out of the adds. Each start is below `2 N³ ≤ 2²⁵`.
-#[inline(always)]
-fn fill_starts<const N: usize>(corr: &[BinnedCorrespondence], starts: &mut [u32]) {
-    for (c, starts) in corr.iter().zip(starts.chunks_exact_mut(N)) {
-        for (phi, start) in starts.iter_mut().enumerate() {
-            *start = run_start(N, c, phi) as u32;
-        }
-    }
-}
-
-/// The start of the run of correspondence `c` for pose row Φ in the
-/// `[Z][X][Y′]` layout: `X = (A_i − Φ) mod N`, `Y′ = (A_j − Φ) mod N`.
-#[inline(always)]
-fn run_start(n: usize, c: &BinnedCorrespondence, phi: usize) -> usize {
-    let x = (usize::from(c.a_i) + n - phi) % n;
-    let y = (usize::from(c.a_j) + n - phi) % n;
-    (usize::from(c.z) * n + x) * 2 * n + y
-}
-
-/// Eq. 4.3 for all poses, in fixed point: `logL[Θ, Φ] = Σ_k log h[(A_ik − Φ)
-/// mod N, (A_jk + Θ − Φ) mod N, Z_k]`.
-#[inline(always)]
-fn vote_fixed<const N: usize>(table: &[i16], starts: &[u32], out: &mut [i32]) {
-    for (phi, row) in out.chunks_exact_mut(N).enumerate() {
-        let mut acc = [0i32; N];
-        for k_starts in starts.chunks_exact(N) {
-            let start = k_starts[phi] as usize;
-            let run: &[i16; N] = table[start..start + N]
-                .try_into()
-                .expect("a slice of length N");
-            for (a, &v) in acc.iter_mut().zip(run) {
-                *a += i32::from(v);
-            }
-        }
-        row.copy_from_slice(&acc);
-    }
-}
-
-/// [`vote_fixed`] for any N.
-#[inline(always)]
-fn vote_dynamic(n: usize, table: &[i16], starts: &[u32], out: &mut [i32]) {
-    for (phi, row) in out.chunks_exact_mut(n).enumerate() {
-        row.fill(0);
-        for k_starts in starts.chunks_exact(n) {
-            let start = k_starts[phi] as usize;
-            for (a, &v) in row.iter_mut().zip(&table[start..start + n]) {
-                *a += i32::from(v);
-            }
-        }
-    }
-}
-
 /// The argmax of a level grid and the sum that gives `S_L` and λ.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct Summary {
@@ -326,66 +395,106 @@ fn max_of(values: &[i32]) -> i32 {
     tail.iter().chain(&lanes).fold(i32::MIN, |m, &v| m.max(v))
 }
 
+/// The constants of [`exp_non_positive`], shared with its vector copy.
+pub(crate) mod exp_constants {
+    pub(crate) const LOG2_E: f32 = std::f32::consts::LOG2_E;
+    pub(crate) const LN2_HI: f32 = 0.693_145_75;
+    pub(crate) const LN2_LO: f32 = 1.428_606_8e-6;
+    /// Adding and subtracting 1.5 · 2²³ rounds to the nearest integer.
+    pub(crate) const ROUND: f32 = 12_582_912.0;
+    /// The bits of `ROUND + k` are `0x4B40_0000 + k`; minus this bias they
+    /// are `k + 127`, the biased exponent of 2^k.
+    pub(crate) const EXPONENT_BIAS: u32 = 0x4B40_0000 - 127;
+    /// Below this the result is flushed to 0.
+    pub(crate) const FLUSH: f32 = -87.0;
+    /// Taylor coefficients `1/i!` for i = 7 down to 0, Horner order.
+    pub(crate) const TAYLOR: [f32; 8] = [
+        1.0 / 5040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ];
+}
+
 /// `exp(x)` for `x ≤ 0` in f32, accurate to about 2e-7 relative (Cody–Waite
 /// range reduction and a degree-7 Taylor polynomial); flushes to 0 below
 /// −87, where the true value is under 2e-38. Written with plain arithmetic
 /// so that the sum over a grid vectorises; `f32::exp` would be a libm call
-/// per element.
+/// per element. The AVX-512 summary repeats these operations in the same
+/// order on 16 lanes.
 #[inline(always)]
 pub(crate) fn exp_non_positive(x: f32) -> f32 {
-    const LOG2_E: f32 = std::f32::consts::LOG2_E;
-    const LN2_HI: f32 = 0.693_145_75;
-    const LN2_LO: f32 = 1.428_606_8e-6;
-    // Adding and subtracting 1.5 · 2²³ rounds to the nearest integer.
-    const ROUND: f32 = 12_582_912.0;
-    let clamped = if x < -87.0 { -87.0 } else { x };
+    use exp_constants::*;
+    let clamped = if x < FLUSH { FLUSH } else { x };
     let rounded = clamped * LOG2_E + ROUND;
     let k = rounded - ROUND;
     let r = (clamped - k * LN2_HI) - k * LN2_LO;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (1.0 / 6.0
-                    + r * (1.0 / 24.0
-                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    let mut p = TAYLOR[0];
+    for c in &TAYLOR[1..] {
+        p = p * r + c;
+    }
     // k is an integer in [-126, 0], held in the low mantissa bits of
-    // `rounded` (whose bits are 0x4B40_0000 + k), so 2^k, the normal float
-    // with exponent k, takes integer operations only (a saturating `as`
-    // cast would not vectorise).
-    let two_k = f32::from_bits(rounded.to_bits().wrapping_sub(0x4B40_0000 - 127) << 23);
+    // `rounded`, so 2^k, the normal float with exponent k, takes integer
+    // operations only (a saturating `as` cast would not vectorise).
+    let two_k = f32::from_bits(rounded.to_bits().wrapping_sub(EXPONENT_BIAS) << 23);
     let value = p * two_k;
-    if x < -87.0 { 0.0 } else { value }
+    if x < FLUSH { 0.0 } else { value }
 }
 
-/// `Σ exp((v − shift) · per_level)` over a slice whose values are ≤ `shift`:
-/// each difference is an exact integer, scaled by a power of two (exact in
-/// f32 below 2²⁴ levels, and a larger one underflows the exponential
-/// anyway), each term in f32 (see [`exp_non_positive`]) and the sum in f64
-/// over fixed lanes, so the result does not depend on the vector width.
+/// Lanes of the f64 sum in [`rest_sum`]: lane `l` sums the terms at the
+/// indices `≡ l mod 16` in index order, so one AVX-512 register pair of f64
+/// holds them all and every kernel adds in the same order.
+pub(crate) const SUM_LANES: usize = 16;
+
+/// The level below which a term is an exact zero: `exp_non_positive`
+/// flushes differences under −87 nats.
 #[inline(always)]
-fn sum_exp(values: &[i32], shift: i32, per_level: f32) -> f64 {
-    // Levels lie in [−32767 · 65536, 0], so the difference cannot overflow.
-    let term = |v: i32| {
-        let difference = (v - shift).max(-(1 << 24)) as f32;
-        f64::from(exp_non_positive(difference * per_level))
-    };
-    // A chunk wholly more than 87 nats below the shift adds exact zeros
-    // (see `exp_non_positive`): skipping it changes nothing.
-    let negligible =
-        (f64::from(shift) - 87.0 / f64::from(per_level)).max(f64::from(i32::MIN)) as i32;
-    let mut lanes = [0f64; LANES];
-    let chunks = values.chunks_exact(LANES);
-    let tail = chunks.remainder();
-    for chunk in chunks {
+pub(crate) fn negligible_below(shift: i32, per_level: f32) -> i32 {
+    (f64::from(shift) - 87.0 / f64::from(per_level)).max(f64::from(i32::MIN)) as i32
+}
+
+/// One term `exp((v − shift) · per_level)` of [`rest_sum`], `v ≤ shift`.
+#[inline(always)]
+pub(crate) fn rest_term(v: i32, shift: i32, per_level: f32) -> f64 {
+    // Levels lie in [−255 · 65536, 0], so the difference cannot overflow;
+    // it is an exact integer, scaled by a power of two (exact in f32 below
+    // 2²⁴ levels, and a larger one underflows the exponential anyway).
+    let difference = (v - shift).max(-(1 << 24)) as f32;
+    f64::from(exp_non_positive(difference * per_level))
+}
+
+/// `Σ_{i ≠ skip} exp((grid_i − shift) · per_level)` over a grid whose other
+/// values are ≤ `shift`: each term in f32 (see [`exp_non_positive`]), the
+/// sum in f64 over [`SUM_LANES`] fixed lanes, then the lanes in order, then
+/// the tail, so the result does not depend on the vector width.
+#[inline(always)]
+fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
+    // A chunk wholly below this adds exact zeros: skipping it changes nothing.
+    let negligible = negligible_below(shift, per_level);
+    let mut lanes = [0f64; SUM_LANES];
+    let chunks = grid.chunks_exact(SUM_LANES);
+    let tail_start = grid.len() - chunks.remainder().len();
+    for (c, chunk) in chunks.enumerate() {
         if chunk.iter().all(|&v| v < negligible) {
             continue;
         }
-        for (s, &v) in lanes.iter_mut().zip(chunk) {
-            *s += term(v);
+        for (l, (s, &v)) in lanes.iter_mut().zip(chunk).enumerate() {
+            if c * SUM_LANES + l != skip {
+                *s += rest_term(v, shift, per_level);
+            }
         }
     }
-    let tail_sum: f64 = tail.iter().map(|&v| term(v)).sum();
-    lanes.iter().sum::<f64>() + tail_sum
+    let mut total = lanes.iter().fold(0.0, |total, &lane| total + lane);
+    for (i, &v) in grid.iter().enumerate().skip(tail_start) {
+        if i != skip {
+            total += rest_term(v, shift, per_level);
+        }
+    }
+    total
 }
 
 /// Finds the first maximum, the largest other value and the sum of the
@@ -404,16 +513,28 @@ pub(crate) fn summarise(n: usize, grid: &[i32], scale: f64) -> Summary {
         .position(|&v| v == max)
         .expect("the row holds the maximum");
     let argmax = row * n + column;
-    let (before, rest) = grid.split_at(argmax);
-    let after = &rest[1..];
-    let second = max_of(before).max(max_of(after));
+    let second = max_of(&grid[..argmax]).max(max_of(&grid[argmax + 1..]));
+    finish_summary(argmax, max, second, scale, |per_level| {
+        rest_sum(grid, argmax, second, per_level)
+    })
+}
+
+/// The [`Summary`] from the first maximum, the second value and a kernel's
+/// [`rest_sum`].
+#[inline(always)]
+pub(crate) fn finish_summary(
+    argmax: usize,
+    max: i32,
+    second: i32,
+    scale: f64,
+    rest_sum: impl FnOnce(f32) -> f64,
+) -> Summary {
     // The scale is a power of two, so its inverse is exact.
     let per_level = (1.0 / scale) as f32;
-    let rest_sum = sum_exp(before, second, per_level) + sum_exp(after, second, per_level);
     Summary {
         argmax,
         gap_levels: i64::from(max) - i64::from(second),
-        rest_sum,
+        rest_sum: rest_sum(per_level),
     }
 }
 
@@ -468,6 +589,16 @@ impl LutTable {
         Ok(binning)
     }
 
+    /// The cost slabs as the kernels read them.
+    fn slabs(&self) -> Slabs<'_> {
+        Slabs {
+            n: usize::from(self.n_bins()),
+            costs: self.costs.as_slice(),
+            padded: self.costs.padded(),
+            stride: self.slab_stride,
+        }
+    }
+
     pub(crate) fn score_with(
         &self,
         kernel: Kernel,
@@ -476,7 +607,7 @@ impl LutTable {
     ) -> Result<LutScore, LutError> {
         let binning = self.checked_binning(correspondences)?;
         let n = usize::from(self.n_bins());
-        let summary = kernel.score(n, &self.quantised, correspondences, scratch, self.scale);
+        let summary = kernel.score(&self.slabs(), correspondences, scratch, self.scale);
         // The index is below N² ≤ 65536, so both parts fit a u16.
         let bin = PoseBin {
             theta_bin: (summary.argmax % n) as u16,
@@ -506,7 +637,7 @@ impl LutTable {
     ) -> Result<LutRotationScore, LutError> {
         let binning = self.checked_binning(correspondences)?;
         let n = usize::from(self.n_bins());
-        Kernel::detect().vote(n, &self.quantised, correspondences, scratch);
+        Kernel::detect().vote(&self.slabs(), correspondences, scratch);
         let (best, similarity, log_odds) = summarise_rotation(n, &scratch.levels, self.scale);
         // best < N ≤ 65536.
         let theta_bin = best as u16;

@@ -1,0 +1,423 @@
+//! The AVX-512 copy of the vote (F, BW, DQ and VBMI), with hand-written inner
+//! loops for the presets N = 16 and N = 128; other N use the portable loop
+//! compiled with these features. Same integers as the portable kernel.
+
+use std::arch::x86_64::{
+    __m512, __m512i, _mm512_add_epi8, _mm512_add_epi16, _mm512_add_pd, _mm512_add_ps,
+    _mm512_and_si512, _mm512_castps_si512, _mm512_castps512_ps256, _mm512_castsi512_ps,
+    _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask, _mm512_cmplt_ps_mask, _mm512_cvtepi32_ps,
+    _mm512_cvtps_pd, _mm512_extractf32x8_ps, _mm512_loadu_si512, _mm512_maskz_mov_ps,
+    _mm512_maskz_shuffle_epi8, _mm512_max_epi32, _mm512_max_ps, _mm512_min_epi32, _mm512_mul_ps,
+    _mm512_permutex2var_epi64, _mm512_set1_epi8, _mm512_set1_epi32, _mm512_set1_ps,
+    _mm512_setzero_pd, _mm512_setzero_si512, _mm512_slli_epi32, _mm512_storeu_pd,
+    _mm512_storeu_si512, _mm512_sub_epi32, _mm512_sub_ps,
+};
+
+use crate::table::PAD_BEFORE;
+use std::arch::x86_64::{
+    _mm512_mask_blend_epi8, _mm512_permutex2var_epi16, _mm512_slli_epi16, _mm512_srli_epi16,
+    _mm512_sub_epi16,
+};
+
+use super::{
+    LutScratch, SUM_LANES, Slabs, Stream, Summary, add_block_generic, exp_constants,
+    finish_summary, negligible_below, rest_term, shifts, vote_blocks,
+};
+use crate::BinnedCorrespondence;
+
+/// Whether this CPU runs the AVX-512 kernel.
+pub(super) fn detected() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("avx512dq")
+        && std::arch::is_x86_feature_detected!("avx512vbmi")
+}
+
+/// Even bytes of a 64-byte vector: a byte vector zero-masked with it is 32
+/// little-endian 16-bit lanes whose low bytes are the even bytes.
+const EVEN_BYTES: u64 = 0x5555_5555_5555_5555;
+
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+pub(super) fn score(
+    slabs: &Slabs<'_>,
+    corr: &[BinnedCorrespondence],
+    scratch: &mut LutScratch,
+    scale: f64,
+) -> Summary {
+    vote(slabs, corr, scratch);
+    summarise(&scratch.levels, scale)
+}
+
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+pub(super) fn vote(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &mut LutScratch) {
+    let n = slabs.n;
+    // The closure inherits this function's target features.
+    vote_blocks(n, corr, scratch, |block, acc, streams| match n {
+        16 if slabs.stride == 2 * 16 * 16 => add_block_16(slabs, block, acc),
+        128 => add_block_128(slabs, block, acc, streams),
+        _ => add_block_generic(n, slabs, block, acc),
+    });
+}
+
+/// A 64-byte vector from `bytes[at..at + 64]`.
+#[inline(always)]
+fn load(bytes: &[u8], at: usize) -> __m512i {
+    let chunk = &bytes[at..at + 64];
+    // SAFETY: `chunk` holds 64 readable bytes; the load has no alignment
+    // requirement. Called only from functions with AVX-512F enabled.
+    unsafe { _mm512_loadu_si512(chunk.as_ptr().cast()) }
+}
+
+/// Adds `v` (32 lanes) into `acc[at..at + 32]`.
+#[inline(always)]
+fn add_to(acc: &mut [u16], at: usize, v: __m512i) {
+    let chunk = &mut acc[at..at + 32];
+    let p = chunk.as_mut_ptr().cast::<__m512i>();
+    // SAFETY: `chunk` holds 32 writable u16 (64 bytes); unaligned access.
+    // Called only from functions with AVX-512F/BW enabled.
+    unsafe { _mm512_storeu_si512(p, _mm512_add_epi16(_mm512_loadu_si512(p), v)) }
+}
+
+/// 64 bytes from a table of them.
+#[inline(always)]
+fn bytes_vector(bytes: &[u8; 64]) -> __m512i {
+    load(bytes, 0)
+}
+
+/// N = 128, Φ outermost in blocks of [`PHI_ROWS`] rows, so that those grid
+/// rows (128 sums each, four registers) never leave the registers; for each
+/// block each correspondence adds its slab rows `R = (Φ − A_i) mod N`, so
+/// over all Φ every slab is read once, as interleaved sequential streams.
+///
+/// Rotation: grid columns Θ = 64h..64h + 64 are the row's entries from
+/// `a = (D + 64h) mod N` on, one unaligned 64-byte load at `a` if they do
+/// not wrap; for the one half that wraps, a second load at `a − N` (the
+/// padding and the neighbouring rows keep both in bounds) and a byte blend.
+/// The correspondences are grouped by which half wraps (their order does
+/// not change the integer sums), so the inner loops do not branch.
+///
+/// Widening without shuffles: a 64-byte vector `w` read as 32 16-bit lanes
+/// is `even + 256 · odd` (entries 2t and 2t + 1), so the registers hold
+/// `Σ w` and `Σ (w >> 8)` per half, and `Σ even = Σ w − 256 · Σ odd` modulo
+/// 2¹⁶ is exact, because both sums are below 2¹⁶.
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+fn add_block_128(
+    slabs: &Slabs<'_>,
+    corr: &[BinnedCorrespondence],
+    acc: &mut [u16],
+    streams: &mut Vec<Stream>,
+) {
+    const N: usize = 128;
+    let padded = slabs.padded;
+    streams.clear();
+    streams.extend(corr.iter().map(|c| {
+        let (a_i, d) = shifts(N, c);
+        let (plain, wrap) = if d < 64 { (d, d + 64) } else { (d - 64, d) };
+        let slab = PAD_BEFORE + usize::from(c.z) * slabs.stride;
+        // Every load below reads within `slab − N .. slab + N² + 64`.
+        assert!(
+            slab >= N && slab + N * N + 64 <= padded.len(),
+            "the padding covers every load"
+        );
+        Stream {
+            slab,
+            a_i,
+            plain,
+            wrap,
+            from_first: if wrap <= 64 {
+                u64::MAX
+            } else {
+                (1 << (N - wrap)) - 1
+            },
+            low_plain: d < 64,
+        }
+    }));
+    streams.sort_unstable_by_key(|s| !s.low_plain);
+    let split = streams.partition_point(|s| s.low_plain);
+    let (low_plain, high_plain) = streams.split_at(split);
+    const EVEN_ODD: [[u8; 64]; 2] = [interleave_indices(0), interleave_indices(16)];
+    let [first_pairs, second_pairs] = EVEN_ODD.map(|i| bytes_vector(&i));
+    for phi0 in (0..N).step_by(PHI_ROWS) {
+        // Per row j: Σ w and Σ odd of the low half (Θ < 64), then the high.
+        let mut sums = [[_mm512_setzero_si512(); 4]; PHI_ROWS];
+        for (group, plain_half) in [(low_plain, 0), (high_plain, 1)] {
+            for s in group {
+                for (j, sums) in sums.iter_mut().enumerate() {
+                    let row = s.slab + (phi0 + j + N - s.a_i) % N * N;
+                    let p = padded.as_ptr();
+                    // SAFETY: `row` is a row of the slab and `plain`, `wrap`
+                    // are below N, so the loads read within `slab − N ..
+                    // slab + N² + 64`, inside `padded` (asserted above).
+                    let (plain, first, second) = unsafe {
+                        (
+                            _mm512_loadu_si512(p.add(row + s.plain).cast()),
+                            _mm512_loadu_si512(p.add(row + s.wrap).cast()),
+                            _mm512_loadu_si512(p.add(row + s.wrap - N).cast()),
+                        )
+                    };
+                    let wrapped = _mm512_mask_blend_epi8(s.from_first, second, first);
+                    let halves = if plain_half == 0 {
+                        [plain, wrapped]
+                    } else {
+                        [wrapped, plain]
+                    };
+                    for (h, w) in halves.into_iter().enumerate() {
+                        sums[2 * h] = _mm512_add_epi16(sums[2 * h], w);
+                        sums[2 * h + 1] =
+                            _mm512_add_epi16(sums[2 * h + 1], _mm512_srli_epi16::<8>(w));
+                    }
+                }
+            }
+        }
+        for (j, sums) in sums.iter().enumerate() {
+            for h in 0..2 {
+                let (all, odd) = (sums[2 * h], sums[2 * h + 1]);
+                let even = _mm512_sub_epi16(all, _mm512_slli_epi16::<8>(odd));
+                let at = (phi0 + j) * N + 64 * h;
+                add_to(acc, at, _mm512_permutex2var_epi16(even, first_pairs, odd));
+                add_to(
+                    acc,
+                    at + 32,
+                    _mm512_permutex2var_epi16(even, second_pairs, odd),
+                );
+            }
+        }
+    }
+}
+
+/// Grid rows the N = 128 kernel keeps in registers at once.
+const PHI_ROWS: usize = 4;
+
+/// 16-bit permute indices that interleave lanes `from..from + 16` of two
+/// vectors: `a[from], b[from], a[from + 1], …` (b's lanes are 32..64).
+const fn interleave_indices(from: u16) -> [u8; 64] {
+    let mut bytes = [0u8; 64];
+    let mut t = 0;
+    while t < 32 {
+        let lane = from + t as u16 / 2 + if t % 2 == 1 { 32 } else { 0 };
+        let le = lane.to_le_bytes();
+        bytes[2 * t] = le[0];
+        bytes[2 * t + 1] = le[1];
+        t += 1;
+    }
+    bytes
+}
+
+/// The shuffle indices of one half of a 16-entry row before adding `D`, the
+/// same in each 128-bit lane: byte `2t` takes entry `8 h + t`.
+const fn half_indices(h: u8) -> [u8; 64] {
+    let mut bytes = [0u8; 64];
+    let mut t = 0;
+    while t < 64 {
+        if t % 2 == 0 {
+            bytes[t] = 8 * h + (t % 16 / 2) as u8;
+        }
+        t += 1;
+    }
+    bytes
+}
+
+/// N = 16, slabs with doubled rows: the grid (256 sums) stays in eight
+/// registers. Per correspondence the 16 rows for Φ = 0..16 are one
+/// contiguous 256-byte run (rows `(−A_i) mod N ..` of the doubled slab),
+/// four loads of four rows; a masked `vpshufb` rotates each row by `D` and
+/// widens half of it, `lo[m]` holding Θ = 0..8 and `hi[m]` Θ = 8..16 of
+/// rows Φ = 4m..4m + 4, one row per 128-bit lane.
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+fn add_block_16(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], acc: &mut [u16]) {
+    const N: usize = 16;
+    const HALVES: [[u8; 64]; 2] = [half_indices(0), half_indices(1)];
+    let [base_lo, base_hi] = HALVES.map(|h| bytes_vector(&h));
+    let entry_mask = _mm512_set1_epi8((N - 1) as i8);
+    let mut lo = [_mm512_setzero_si512(); 4];
+    let mut hi = [_mm512_setzero_si512(); 4];
+    for c in corr {
+        let (a_i, d) = shifts(N, c);
+        let slab = slabs.slab(c.z);
+        let start = (N - a_i) % N * N;
+        let dv = _mm512_set1_epi8(d as i8);
+        let idx_lo = _mm512_and_si512(_mm512_add_epi8(base_lo, dv), entry_mask);
+        let idx_hi = _mm512_and_si512(_mm512_add_epi8(base_hi, dv), entry_mask);
+        for m in 0..4 {
+            let rows = load(slab, start + 64 * m);
+            lo[m] = _mm512_add_epi16(lo[m], _mm512_maskz_shuffle_epi8(EVEN_BYTES, rows, idx_lo));
+            hi[m] = _mm512_add_epi16(hi[m], _mm512_maskz_shuffle_epi8(EVEN_BYTES, rows, idx_hi));
+        }
+    }
+    // Row Φ = 4m + L is lane L of lo[m] followed by lane L of hi[m].
+    const FIRST: [u8; 64] = lane_pairs(0);
+    const SECOND: [u8; 64] = lane_pairs(4);
+    let (first, second) = (bytes_vector(&FIRST), bytes_vector(&SECOND));
+    for m in 0..4 {
+        add_to(acc, 64 * m, _mm512_permutex2var_epi64(lo[m], first, hi[m]));
+        add_to(
+            acc,
+            64 * m + 32,
+            _mm512_permutex2var_epi64(lo[m], second, hi[m]),
+        );
+    }
+}
+
+/// 64-bit permute indices that interleave the 128-bit lanes `from / 2` and
+/// `from / 2 + 1` of two vectors: `a[from..from + 2], b[from..from + 2],
+/// a[from + 2..from + 4], b[from + 2..from + 4]` (b's quadwords are 8..16).
+const fn lane_pairs(from: u64) -> [u8; 64] {
+    let order = [
+        from,
+        from + 1,
+        from + 8,
+        from + 9,
+        from + 2,
+        from + 3,
+        from + 10,
+        from + 11,
+    ];
+    let mut bytes = [0u8; 64];
+    let mut i = 0;
+    while i < 8 {
+        let le = order[i].to_le_bytes();
+        let mut j = 0;
+        while j < 8 {
+            bytes[8 * i + j] = le[j];
+            j += 1;
+        }
+        i += 1;
+    }
+    bytes
+}
+
+/// 16 values of a grid from `grid[at..at + 16]`.
+#[inline(always)]
+fn load_i32(grid: &[i32], at: usize) -> __m512i {
+    let chunk = &grid[at..at + 16];
+    // SAFETY: `chunk` holds 16 readable i32; unaligned load. Called only
+    // from functions with AVX-512F enabled.
+    unsafe { _mm512_loadu_si512(chunk.as_ptr().cast()) }
+}
+
+/// The summary of `super::summarise`, bit for bit: the first maximum and
+/// the second value from one pass keeping each lane's two largest values,
+/// the sum with [`exp16`] on 16 lanes in the lane order of `rest_sum`.
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+fn summarise(grid: &[i32], scale: f64) -> Summary {
+    let body = grid.len() - grid.len() % SUM_LANES;
+    let mut first = _mm512_set1_epi32(i32::MIN);
+    let mut second = _mm512_set1_epi32(i32::MIN);
+    for at in (0..body).step_by(SUM_LANES) {
+        let v = load_i32(grid, at);
+        second = _mm512_max_epi32(second, _mm512_min_epi32(first, v));
+        first = _mm512_max_epi32(first, v);
+    }
+    // The two largest values with multiplicity, over the lanes' two largest
+    // and the tail.
+    let (mut firsts, mut seconds) = ([0i32; 16], [0i32; 16]);
+    store_i32(&mut firsts, first);
+    store_i32(&mut seconds, second);
+    let (mut max, mut next) = (i32::MIN, i32::MIN);
+    for &v in firsts.iter().chain(&seconds).chain(&grid[body..]) {
+        if v > max {
+            next = max;
+            max = v;
+        } else if v > next {
+            next = v;
+        }
+    }
+    let argmax = first_index_of(grid, body, max);
+    finish_summary(argmax, max, next, scale, |per_level| {
+        rest_sum(grid, argmax, next, per_level)
+    })
+}
+
+/// Stores 16 i32 lanes.
+#[inline(always)]
+fn store_i32(out: &mut [i32; 16], v: __m512i) {
+    // SAFETY: `out` holds 16 writable i32. Called only from functions with
+    // AVX-512F enabled.
+    unsafe { _mm512_storeu_si512(out.as_mut_ptr().cast(), v) }
+}
+
+/// The first index of `value` in `grid`, which holds it.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+fn first_index_of(grid: &[i32], body: usize, value: i32) -> usize {
+    let target = _mm512_set1_epi32(value);
+    for at in (0..body).step_by(SUM_LANES) {
+        let hits = _mm512_cmpeq_epi32_mask(load_i32(grid, at), target);
+        if hits != 0 {
+            return at + hits.trailing_zeros() as usize;
+        }
+    }
+    body + grid[body..]
+        .iter()
+        .position(|&v| v == value)
+        .expect("the grid holds its maximum")
+}
+
+/// `exp_non_positive` on 16 lanes, the same IEEE operations in the same
+/// order (no fused multiply-add), so each lane is bit-identical to it.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+fn exp16(x: __m512) -> __m512 {
+    use exp_constants::*;
+    let flush = _mm512_set1_ps(FLUSH);
+    let clamped = _mm512_max_ps(x, flush);
+    let round = _mm512_set1_ps(ROUND);
+    let rounded = _mm512_add_ps(_mm512_mul_ps(clamped, _mm512_set1_ps(LOG2_E)), round);
+    let k = _mm512_sub_ps(rounded, round);
+    let r = _mm512_sub_ps(
+        _mm512_sub_ps(clamped, _mm512_mul_ps(k, _mm512_set1_ps(LN2_HI))),
+        _mm512_mul_ps(k, _mm512_set1_ps(LN2_LO)),
+    );
+    let mut p = _mm512_set1_ps(TAYLOR[0]);
+    for &c in &TAYLOR[1..] {
+        p = _mm512_add_ps(_mm512_mul_ps(p, r), _mm512_set1_ps(c));
+    }
+    let exponent = _mm512_sub_epi32(
+        _mm512_castps_si512(rounded),
+        _mm512_set1_epi32(EXPONENT_BIAS as i32),
+    );
+    let two_k = _mm512_castsi512_ps(_mm512_slli_epi32::<23>(exponent));
+    // Lanes below the flush threshold are 0.
+    let kept = !_mm512_cmplt_ps_mask(x, flush);
+    _mm512_maskz_mov_ps(kept, _mm512_mul_ps(p, two_k))
+}
+
+/// `super::rest_sum` on 16 lanes at a time: lanes 0..8 and 8..16 of the f64
+/// sums are two registers, each chunk adds its first eight terms to the
+/// first and the rest to the second, as the scalar lanes do.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
+    let body = grid.len() - grid.len() % SUM_LANES;
+    let negligible = _mm512_set1_epi32(negligible_below(shift, per_level));
+    let shift_v = _mm512_set1_epi32(shift);
+    let floor = _mm512_set1_epi32(-(1 << 24));
+    let per_level_v = _mm512_set1_ps(per_level);
+    let (mut low, mut high) = (_mm512_setzero_pd(), _mm512_setzero_pd());
+    for at in (0..body).step_by(SUM_LANES) {
+        let v = load_i32(grid, at);
+        if _mm512_cmplt_epi32_mask(v, negligible) == u16::MAX {
+            continue;
+        }
+        let difference = _mm512_max_epi32(_mm512_sub_epi32(v, shift_v), floor);
+        let mut terms = exp16(_mm512_mul_ps(_mm512_cvtepi32_ps(difference), per_level_v));
+        if (at..at + SUM_LANES).contains(&skip) {
+            terms = _mm512_maskz_mov_ps(!(1u16 << (skip - at)), terms);
+        }
+        low = _mm512_add_pd(low, _mm512_cvtps_pd(_mm512_castps512_ps256(terms)));
+        high = _mm512_add_pd(high, _mm512_cvtps_pd(_mm512_extractf32x8_ps::<1>(terms)));
+    }
+    let mut lanes = [0f64; SUM_LANES];
+    // SAFETY: `lanes` holds 16 writable f64, 8 per store.
+    unsafe {
+        _mm512_storeu_pd(lanes.as_mut_ptr(), low);
+        _mm512_storeu_pd(lanes.as_mut_ptr().add(8), high);
+    }
+    let mut total = lanes.iter().fold(0.0, |total, &lane| total + lane);
+    for (i, &v) in grid.iter().enumerate().skip(body) {
+        if i != skip {
+            total += rest_term(v, shift, per_level);
+        }
+    }
+    total
+}
