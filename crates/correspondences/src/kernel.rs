@@ -1,6 +1,7 @@
 //! The fast, approximate distance pass: a blocked `|a|² + |b|² − 2 a·b` kernel
-//! that keeps, in the same pass, the three smallest approximate squared
-//! distances of every row of `a` and the two smallest of every row of `b`.
+//! that keeps, in the same pass, the two smallest approximate squared
+//! distances of every row of `a` (and a lower bound on the third) and the
+//! two smallest of every row of `b`.
 //!
 //! The values it returns are approximate (f32, different summation order than
 //! the exact distance); [`crate::matcher`] uses them only to find candidates
@@ -16,7 +17,7 @@
 //!    12 KiB stack buffer (enough independent FMA chains to keep both FMA
 //!    ports busy);
 //! 2. one pass over the buffer per row updates the row's per-lane running top
-//!    three, as keys that carry the panel number in their low mantissa bits
+//!    two, as keys that carry the panel number in their low mantissa bits
 //!    (a min/max network, no compares or index registers);
 //! 3. one pass per panel updates its 16 columns' per-lane top two and the row
 //!    of the first (min/max plus one compare and blend).
@@ -163,8 +164,10 @@ pub(crate) fn norm_sq(x: &[f32]) -> f32 {
         + ((partial[2] + partial[6]) + (partial[3] + partial[7]))
 }
 
-/// The three smallest approximate squared distances of one row of `a`, and
-/// the columns of the first two (`None` while fewer candidates were seen).
+/// The two smallest approximate squared distances of one row of `a` with
+/// their columns (`None` while fewer candidates were seen), and a lower bound
+/// on the third smallest: every other column's value is at least
+/// `value_sq[2]` (see [`RowLanes`]).
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct RowTop {
     pub(crate) value_sq: [f32; 3],
@@ -397,8 +400,12 @@ const TC: usize = TP * NB;
 /// One tile of approximate squared distances, `[row][column]`.
 type TileBuf = [[f32; TC]; TR];
 
-/// Per-lane running top three keys of one row of `a` across the panels:
-/// lane `c` sees the columns `c, c + NB, c + 2·NB, …`. A key is the
+/// Per-lane running top two keys of one row of `a` across the panels:
+/// lane `c` sees the columns `c, c + NB, c + 2·NB, …`. Two per lane are
+/// enough for the row's top two; the third smallest is only needed as a
+/// bound (is every other column far behind the second?), and the lanes give
+/// one: the smallest lane head left after popping the top two, where a lane
+/// popped twice keeps its second as the floor of the values it dropped. A key is the
 /// approximate squared distance with its low mantissa bits (`low_mask`)
 /// replaced by the panel number, so the lanes need no index registers: the
 /// column of a key is `panel · NB + lane` ([`key_column`]). The price is a
@@ -408,13 +415,11 @@ type TileBuf = [[f32; TC]; TR];
 struct RowLanes {
     v1: [f32; NB],
     v2: [f32; NB],
-    v3: [f32; NB],
 }
 
 const EMPTY_LANES: RowLanes = RowLanes {
     v1: [f32::INFINITY; NB],
     v2: [f32::INFINITY; NB],
-    v3: [f32::INFINITY; NB],
 };
 
 /// The mask of the key bits that carry the panel number: enough bits for
@@ -526,14 +531,7 @@ impl Isa for Portable {
     fn row_update(l: &mut RowLanes, d: &[f32; NB], panel: u32, low_mask: u32) {
         for c in 0..NB {
             let x = key(d[c], panel, low_mask);
-            let (m1, m2, m3) = (x < l.v1[c], x < l.v2[c], x < l.v3[c]);
-            l.v3[c] = if m2 {
-                l.v2[c]
-            } else if m3 {
-                x
-            } else {
-                l.v3[c]
-            };
+            let (m1, m2) = (x < l.v1[c], x < l.v2[c]);
             l.v2[c] = if m1 {
                 l.v1[c]
             } else if m2 {
@@ -668,7 +666,7 @@ fn dots_avx2<const MR: usize, const NP: usize>(
 }
 
 /// Vectorised [`reduce_lanes`]: three times take the smallest lane head
-/// (lowest lane on ties) and shift that lane up by one.
+/// (lowest lane on ties) and move that lane's second up into its head.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
@@ -679,8 +677,7 @@ fn reduce_avx2(l: &RowLanes, low_mask: u32) -> RowTop {
     // SAFETY: every pointer is to a 16-element array, read at 0..8 and 8..16.
     unsafe {
         let ld = |p: *const f32| [_mm256_loadu_ps(p), _mm256_loadu_ps(p.add(8))];
-        let (mut v1, mut v2, mut v3) = (ld(l.v1.as_ptr()), ld(l.v2.as_ptr()), ld(l.v3.as_ptr()));
-        let inf = _mm256_set1_ps(f32::INFINITY);
+        let (mut v1, v2) = (ld(l.v1.as_ptr()), ld(l.v2.as_ptr()));
         let iota = [
             _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
             _mm256_setr_epi32(8, 9, 10, 11, 12, 13, 14, 15),
@@ -705,8 +702,6 @@ fn reduce_avx2(l: &RowLanes, low_mask: u32) -> RowTop {
             for h in 0..2 {
                 let sel = _mm256_castsi256_ps(_mm256_cmpeq_epi32(iota[h], cv));
                 v1[h] = _mm256_blendv_ps(v1[h], v2[h], sel);
-                v2[h] = _mm256_blendv_ps(v2[h], v3[h], sel);
-                v3[h] = _mm256_blendv_ps(v3[h], inf, sel);
             }
         }
     }
@@ -734,14 +729,12 @@ fn row_update_avx2(l: &mut RowLanes, d: &[f32; NB], panel: u32, low_mask: u32) {
             ));
             let v1 = _mm256_loadu_ps(l.v1.as_ptr().add(o));
             let v2 = _mm256_loadu_ps(l.v2.as_ptr().add(o));
-            let v3 = _mm256_loadu_ps(l.v3.as_ptr().add(o));
-            // A min/max network (the loser of each level moves down); the
-            // operand order keeps a NaN key (+∞ padding with panel bits) out.
+            // A min/max network (the loser of the first level moves down);
+            // the operand order keeps a NaN key (+∞ padding with panel bits)
+            // out.
             let t = _mm256_max_ps(v1, x);
             _mm256_storeu_ps(l.v1.as_mut_ptr().add(o), _mm256_min_ps(x, v1));
             _mm256_storeu_ps(l.v2.as_mut_ptr().add(o), _mm256_min_ps(t, v2));
-            let t2 = _mm256_max_ps(v2, t);
-            _mm256_storeu_ps(l.v3.as_mut_ptr().add(o), _mm256_min_ps(t2, v3));
         }
     }
 }
@@ -855,7 +848,7 @@ fn dots_avx512<const MR: usize, const NP: usize>(
 }
 
 /// Vectorised [`reduce_lanes`]: three times take the smallest lane head
-/// (lowest lane on ties) and shift that lane up by one.
+/// (lowest lane on ties) and move that lane's second up into its head.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
@@ -866,9 +859,7 @@ fn reduce_avx512(l: &RowLanes, low_mask: u32) -> RowTop {
     // SAFETY: every pointer is to a whole 16-element array.
     unsafe {
         let mut v1 = _mm512_loadu_ps(l.v1.as_ptr());
-        let mut v2 = _mm512_loadu_ps(l.v2.as_ptr());
-        let mut v3 = _mm512_loadu_ps(l.v3.as_ptr());
-        let inf = _mm512_set1_ps(f32::INFINITY);
+        let v2 = _mm512_loadu_ps(l.v2.as_ptr());
         for rank in 0..3 {
             let g = _mm512_reduce_min_ps(v1);
             let bits = u32::from(_mm512_cmpeq_ps_mask(v1, _mm512_set1_ps(g)));
@@ -882,8 +873,6 @@ fn reduce_avx512(l: &RowLanes, low_mask: u32) -> RowTop {
             }
             let sel = (1u32 << c) as __mmask16;
             v1 = _mm512_mask_blend_ps(sel, v1, v2);
-            v2 = _mm512_mask_blend_ps(sel, v2, v3);
-            v3 = _mm512_mask_blend_ps(sel, v3, inf);
         }
     }
     RowTop {
@@ -909,13 +898,10 @@ fn row_update_avx512(l: &mut RowLanes, d: &[f32; NB], panel: u32, low_mask: u32)
         ));
         let v1 = _mm512_loadu_ps(l.v1.as_ptr());
         let v2 = _mm512_loadu_ps(l.v2.as_ptr());
-        let v3 = _mm512_loadu_ps(l.v3.as_ptr());
         // As in `row_update_avx2`.
         let t = _mm512_max_ps(v1, x);
-        let t2 = _mm512_max_ps(v2, t);
         _mm512_storeu_ps(l.v1.as_mut_ptr(), _mm512_min_ps(x, v1));
         _mm512_storeu_ps(l.v2.as_mut_ptr(), _mm512_min_ps(t, v2));
-        _mm512_storeu_ps(l.v3.as_mut_ptr(), _mm512_min_ps(t2, v3));
     }
 }
 
@@ -1101,30 +1087,29 @@ fn pass_core<T: Tiles, I: Isa>(tiles: &mut T, rows: &mut [RowTop], cols: &mut Co
     }
 }
 
-/// Merges the per-lane top threes into the row's top three (plain loops over
-/// the arrays: this runs once per row of `a`). Keys in one lane are distinct
+/// Merges the lanes of a row into its top two and the bound on its third
+/// (plain loops over the arrays: this runs once per row of `a`): three times
+/// take the smallest lane head (lowest lane on ties) and move that lane's
+/// second up into its head, so a lane popped twice offers its second again,
+/// as the floor of the values it dropped. Keys in one lane are distinct
 /// (their panel bits differ), and the first two ranks carry the column their
 /// key encodes.
 fn reduce_lanes(l: &RowLanes, low_mask: u32) -> RowTop {
     let mut v = [f32::INFINITY; 3];
     let mut idx = [None; 2];
-    let mut offer = |x: f32, j: Option<u32>| {
-        if x < v[2] {
-            if x < v[0] {
-                v = [x, v[0], v[1]];
-                idx = [j, idx[0]];
-            } else if x < v[1] {
-                v = [v[0], x, v[1]];
-                idx[1] = j;
-            } else {
-                v[2] = x;
+    let mut head = l.v1;
+    for rank in 0..3 {
+        let mut c = 0;
+        for lane in 1..NB {
+            if head[lane] < head[c] {
+                c = lane;
             }
         }
-    };
-    for lane in [&l.v1, &l.v2, &l.v3] {
-        for (c, &x) in lane.iter().enumerate() {
-            offer(x, key_column(x, c, low_mask));
+        v[rank] = head[c];
+        if rank < 2 {
+            idx[rank] = key_column(head[c], c, low_mask);
         }
+        head[c] = l.v2[c];
     }
     RowTop {
         value_sq: v,
@@ -1257,8 +1242,11 @@ mod tests {
                     for k in 0..3 {
                         let want = exact.get(k).copied().unwrap_or(f64::INFINITY);
                         let got = f64::from(top.value_sq[k]);
+                        // Ranks 0 and 1 are the order statistics, rank 2
+                        // a lower bound on the third.
+                        let close = (got - want).abs() <= row_eps || got == want;
                         assert!(
-                            (got - want).abs() <= row_eps || got == want,
+                            close || (k == 2 && got <= want + row_eps),
                             "{name} dim {dim} row {i} rank {k}: {got} vs {want}"
                         );
                     }

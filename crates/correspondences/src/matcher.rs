@@ -409,7 +409,7 @@ fn match_dense(a: &[f32], b: &[f32], dim: usize, config: &MatchConfig) -> Vec<Ma
 /// cannot flip it, and a row that passes this way has a unique nearest
 /// column, the one of the first value (passing implies `v1 + e < v2 − e`).
 /// Only undecided rows need exact distances: of the top two columns when the
-/// third value is more than `2e` behind the second (the top two are then
+/// bound on the third value is more than `2e` behind the second (the top two are then
 /// certainly the nearest two), else of the whole row.
 fn match_dense_with(
     a: &[f32],
