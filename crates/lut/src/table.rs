@@ -28,7 +28,7 @@
 
 use std::fmt;
 
-use crate::{LutBinning, LutConfig, LutError, ZDefinition};
+use crate::{LutBinning, LutConfig, LutError, PoseBin, ZDefinition};
 
 /// The first eight bytes of a table file.
 pub const MAGIC: [u8; 8] = *b"VSIMLUT\0";
@@ -107,23 +107,29 @@ pub struct LutTable {
     /// instruction set. The price is rounding: each term is within half a
     /// level, `0.5 / scale` nats, of `log h`.
     ///
-    /// For N ≤ [`DOUBLED_ROWS_MAX_N`] each slab holds its N rows twice
-    /// (`2N` rows, row `R′` equal to row `R′ mod N`), so that the rows of
-    /// Φ = 0..N for any `A_i` are one contiguous run (the AVX-512 kernel
-    /// keeps the whole grid in registers); it costs 8 KiB for N = 16.
+    /// For N ≤ [`SMALL_N`] slab `Z` is N blocks, block `D′` holding the slab
+    /// with its columns rotated by `D′` (column `Θ` holds entry
+    /// `(Θ + D′) mod N`) and its N rows twice (`2N` rows, row `R′` equal to
+    /// row `R′ mod N`): the rows of Φ = 0..N of any correspondence are then
+    /// one contiguous run of block `D`, which the AVX-512 kernel adds with
+    /// no shuffle into a grid kept in registers. It costs `2N⁴` bytes,
+    /// 128 KiB for N = 16; block 0 is the plain slab the other kernels read.
     pub(crate) costs: CacheAligned,
-    /// Bytes from one slab to the next: `N²`, or `2N²` with doubled rows.
+    /// Bytes from one slab to the next: `N²`, or `2N⁴` for N ≤ [`SMALL_N`].
     pub(crate) slab_stride: usize,
     /// The largest `log h` of the table, nats.
     pub(crate) offset: f64,
+    /// `pose_bin_centre` of bin b's θ (or φ, the same value), by bin: the
+    /// score's pose without recomputing it per pair.
+    pub(crate) pose_centres_rad: Vec<f64>,
     /// Cost levels per nat, a power of two: the largest that maps the range
     /// of `log h` onto `0..=255`, so the resolution is at most `range / 127.5`
     /// nats (2⁻⁵ nats for a range of 5 nats).
     pub(crate) scale: f64,
 }
 
-/// Largest N whose slabs are stored with doubled rows.
-pub(crate) const DOUBLED_ROWS_MAX_N: usize = 16;
+/// Largest N whose slabs are stored pre-rotated, with doubled rows.
+pub(crate) const SMALL_N: usize = 16;
 
 /// A byte buffer whose start is 64-byte aligned (one cache line), so that
 /// each 64-byte vector load of a table row touches one line, with
@@ -202,8 +208,10 @@ impl LutTable {
             14.0
         };
         let scale = scale_log2.exp2();
-        let rows = if n <= DOUBLED_ROWS_MAX_N { 2 * n } else { n };
-        let slab_stride = rows * n;
+        let small = n <= SMALL_N;
+        let (rotations, rows) = if small { (n, 2 * n) } else { (1, n) };
+        let block = rows * n;
+        let slab_stride = rotations * block;
         let mut costs = CacheAligned::zeroed(n * slab_stride);
         let slabs = costs.as_mut_slice();
         for x in 0..n {
@@ -213,16 +221,31 @@ impl LutTable {
                     // In [0, 255] by the choice of scale.
                     let cost = cost.clamp(0.0, f64::from(u8::MAX)) as u8;
                     let e = (y + n - x) % n;
-                    for r in ((n - x) % n..rows).step_by(n) {
-                        slabs[z * slab_stride + r * n + e] = cost;
+                    for rotation in 0..rotations {
+                        let column = (e + n - rotation) % n;
+                        for r in ((n - x) % n..rows).step_by(n) {
+                            slabs[z * slab_stride + rotation * block + r * n + column] = cost;
+                        }
                     }
                 }
             }
         }
+        let binning = LutBinning::new(&header.config())
+            .expect("a table's configuration was validated when it was trained or loaded");
+        let pose_centres_rad = (0..header.n_bins)
+            .map(|b| {
+                let bin = PoseBin {
+                    theta_bin: b,
+                    phi_bin: b,
+                };
+                binning.pose_bin_centre(bin).theta_rad
+            })
+            .collect();
         Self {
             header,
             counts,
             costs,
+            pose_centres_rad,
             slab_stride,
             offset,
             scale,

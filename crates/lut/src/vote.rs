@@ -445,10 +445,15 @@ pub(crate) fn exp_non_positive(x: f32) -> f32 {
     if x < FLUSH { 0.0 } else { value }
 }
 
-/// Lanes of the f64 sum in [`rest_sum`]: lane `l` sums the terms at the
-/// indices `≡ l mod 16` in index order, so one AVX-512 register pair of f64
-/// holds them all and every kernel adds in the same order.
+/// Lanes of the sum in [`rest_sum`]: lane `l` sums the terms at the indices
+/// `≡ l mod 16` in index order, so one AVX-512 register of f32 terms (or
+/// two of f64 sums) holds them all and every kernel adds in the same order.
 pub(crate) const SUM_LANES: usize = 16;
+
+/// Chunks of [`SUM_LANES`] terms that [`rest_sum`] adds in f32 before the
+/// f64 sums: `(t₀ + t₁) + (t₂ + t₃)` per lane, within 2 f32 ulps (1.2e-7
+/// relative) of the exact sum, like the terms themselves.
+pub(crate) const SUM_GROUP: usize = 4;
 
 /// The level below which a term is an exact zero: `exp_non_positive`
 /// flushes differences under −87 nats.
@@ -459,40 +464,66 @@ pub(crate) fn negligible_below(shift: i32, per_level: f32) -> i32 {
 
 /// One term `exp((v − shift) · per_level)` of [`rest_sum`], `v ≤ shift`.
 #[inline(always)]
-pub(crate) fn rest_term(v: i32, shift: i32, per_level: f32) -> f64 {
+pub(crate) fn rest_term(v: i32, shift: i32, per_level: f32) -> f32 {
     // Levels lie in [−255 · 65536, 0], so the difference cannot overflow;
     // it is an exact integer, scaled by a power of two (exact in f32 below
     // 2²⁴ levels, and a larger one underflows the exponential anyway).
     let difference = (v - shift).max(-(1 << 24)) as f32;
-    f64::from(exp_non_positive(difference * per_level))
+    exp_non_positive(difference * per_level)
+}
+
+/// The lanes of [`rest_sum`] added as a tree: `lanes[i] + lanes[i + 8]`,
+/// then `+ [i + 4]`, `+ [i + 2]`, `+ [i + 1]` (a short dependency chain).
+#[inline(always)]
+pub(crate) fn fold_lanes(lanes: &[f64; SUM_LANES]) -> f64 {
+    let mut width = SUM_LANES;
+    let mut sums = *lanes;
+    while width > 1 {
+        width /= 2;
+        for i in 0..width {
+            sums[i] += sums[i + width];
+        }
+    }
+    sums[0]
 }
 
 /// `Σ_{i ≠ skip} exp((grid_i − shift) · per_level)` over a grid whose other
-/// values are ≤ `shift`: each term in f32 (see [`exp_non_positive`]), the
-/// sum in f64 over [`SUM_LANES`] fixed lanes, then the lanes in order, then
-/// the tail, so the result does not depend on the vector width.
+/// values are ≤ `shift`: each term in f32 (see [`exp_non_positive`]),
+/// [`SUM_GROUP`] chunks of [`SUM_LANES`] added in f32, then into f64 sums
+/// over fixed lanes, the lanes by [`fold_lanes`], then the tail, so the
+/// result does not depend on the vector width.
 #[inline(always)]
 fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
-    // A chunk wholly below this adds exact zeros: skipping it changes nothing.
+    // Terms below this are exact zeros: skipping them changes nothing.
     let negligible = negligible_below(shift, per_level);
+    let term = |i: usize, v: i32| {
+        if i == skip {
+            0.0
+        } else {
+            rest_term(v, shift, per_level)
+        }
+    };
     let mut lanes = [0f64; SUM_LANES];
-    let chunks = grid.chunks_exact(SUM_LANES);
-    let tail_start = grid.len() - chunks.remainder().len();
-    for (c, chunk) in chunks.enumerate() {
-        if chunk.iter().all(|&v| v < negligible) {
+    let body = grid.len() - grid.len() % SUM_LANES;
+    let group = SUM_GROUP * SUM_LANES;
+    let groups = body - body % group;
+    for (g, values) in grid[..groups].chunks_exact(group).enumerate() {
+        if values.iter().all(|&v| v < negligible) {
             continue;
         }
-        for (l, (s, &v)) in lanes.iter_mut().zip(chunk).enumerate() {
-            if c * SUM_LANES + l != skip {
-                *s += rest_term(v, shift, per_level);
-            }
+        for (l, lane) in lanes.iter_mut().enumerate() {
+            let t = |j: usize| term(g * group + j * SUM_LANES + l, values[j * SUM_LANES + l]);
+            *lane += f64::from((t(0) + t(1)) + (t(2) + t(3)));
         }
     }
-    let mut total = lanes.iter().fold(0.0, |total, &lane| total + lane);
-    for (i, &v) in grid.iter().enumerate().skip(tail_start) {
-        if i != skip {
-            total += rest_term(v, shift, per_level);
+    for at in (groups..body).step_by(SUM_LANES) {
+        for (l, lane) in lanes.iter_mut().enumerate() {
+            *lane += f64::from(term(at + l, grid[at + l]));
         }
+    }
+    let mut total = fold_lanes(&lanes);
+    for (i, &v) in grid.iter().enumerate().skip(body) {
+        total += f64::from(term(i, v));
     }
     total
 }
@@ -605,7 +636,7 @@ impl LutTable {
         correspondences: &[BinnedCorrespondence],
         scratch: &mut LutScratch,
     ) -> Result<LutScore, LutError> {
-        let binning = self.checked_binning(correspondences)?;
+        self.checked_binning(correspondences)?;
         let n = usize::from(self.n_bins());
         let summary = kernel.score(&self.slabs(), correspondences, scratch, self.scale);
         // The index is below N² ≤ 65536, so both parts fit a u16.
@@ -614,8 +645,13 @@ impl LutTable {
             phi_bin: (summary.argmax / n) as u16,
         };
         let log_odds = summary.log_odds(self.scale);
+        // As `binning.pose_bin_centre(bin)`, without its four `fmod` calls.
+        let pose = RelativePose {
+            theta_rad: self.pose_centres_rad[usize::from(bin.theta_bin)],
+            phi_rad: self.pose_centres_rad[usize::from(bin.phi_bin)],
+        };
         Ok(LutScore {
-            pose: binning.pose_bin_centre(bin),
+            pose,
             theta_bin: bin.theta_bin,
             phi_bin: bin.phi_bin,
             similarity: similarity_from_log_odds(log_odds),

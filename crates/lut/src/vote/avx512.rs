@@ -3,14 +3,13 @@
 //! compiled with these features. Same integers as the portable kernel.
 
 use std::arch::x86_64::{
-    __m512, __m512i, _mm512_add_epi8, _mm512_add_epi16, _mm512_add_pd, _mm512_add_ps,
-    _mm512_and_si512, _mm512_castps_si512, _mm512_castps512_ps256, _mm512_castsi512_ps,
-    _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask, _mm512_cmplt_ps_mask, _mm512_cvtepi32_ps,
-    _mm512_cvtps_pd, _mm512_extractf32x8_ps, _mm512_loadu_si512, _mm512_maskz_mov_ps,
-    _mm512_maskz_shuffle_epi8, _mm512_max_epi32, _mm512_max_ps, _mm512_min_epi32, _mm512_mul_ps,
-    _mm512_permutex2var_epi64, _mm512_set1_epi8, _mm512_set1_epi32, _mm512_set1_ps,
-    _mm512_setzero_pd, _mm512_setzero_si512, _mm512_slli_epi32, _mm512_storeu_pd,
-    _mm512_storeu_si512, _mm512_sub_epi32, _mm512_sub_ps,
+    __m512, __m512i, _mm512_add_epi16, _mm512_add_pd, _mm512_add_ps, _mm512_castps_si512,
+    _mm512_castps512_ps256, _mm512_castsi512_ps, _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask,
+    _mm512_cmplt_ps_mask, _mm512_cvtepi32_ps, _mm512_cvtps_pd, _mm512_extractf32x8_ps,
+    _mm512_loadu_si512, _mm512_maskz_mov_ps, _mm512_max_epi32, _mm512_max_ps, _mm512_min_epi32,
+    _mm512_mul_ps, _mm512_permutex2var_epi64, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_pd,
+    _mm512_setzero_si512, _mm512_slli_epi32, _mm512_storeu_pd, _mm512_storeu_si512,
+    _mm512_sub_epi32, _mm512_sub_ps,
 };
 
 use crate::table::PAD_BEFORE;
@@ -18,10 +17,13 @@ use std::arch::x86_64::{
     _mm512_mask_blend_epi8, _mm512_permutex2var_epi16, _mm512_slli_epi16, _mm512_srli_epi16,
     _mm512_sub_epi16,
 };
+use std::arch::x86_64::{
+    _mm512_mask_mov_epi32, _mm512_reduce_max_epi32, _mm512_unpackhi_epi16, _mm512_unpacklo_epi16,
+};
 
 use super::{
-    LutScratch, SUM_LANES, Slabs, Stream, Summary, add_block_generic, exp_constants,
-    finish_summary, negligible_below, rest_term, shifts, vote_blocks,
+    LutScratch, SUM_GROUP, SUM_LANES, Slabs, Stream, Summary, add_block_generic, exp_constants,
+    finish_summary, fold_lanes, negligible_below, rest_term, shifts, vote_blocks,
 };
 use crate::BinnedCorrespondence;
 
@@ -32,10 +34,6 @@ pub(super) fn detected() -> bool {
         && std::arch::is_x86_feature_detected!("avx512dq")
         && std::arch::is_x86_feature_detected!("avx512vbmi")
 }
-
-/// Even bytes of a 64-byte vector: a byte vector zero-masked with it is 32
-/// little-endian 16-bit lanes whose low bytes are the even bytes.
-const EVEN_BYTES: u64 = 0x5555_5555_5555_5555;
 
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
 pub(super) fn score(
@@ -53,7 +51,7 @@ pub(super) fn vote(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &m
     let n = slabs.n;
     // The closure inherits this function's target features.
     vote_blocks(n, corr, scratch, |block, acc, streams| match n {
-        16 if slabs.stride == 2 * 16 * 16 => add_block_16(slabs, block, acc),
+        16 => add_block_16(slabs, block, acc),
         128 => add_block_128(slabs, block, acc, streams),
         _ => add_block_generic(n, slabs, block, acc),
     });
@@ -203,58 +201,46 @@ const fn interleave_indices(from: u16) -> [u8; 64] {
     bytes
 }
 
-/// The shuffle indices of one half of a 16-entry row before adding `D`, the
-/// same in each 128-bit lane: byte `2t` takes entry `8 h + t`.
-const fn half_indices(h: u8) -> [u8; 64] {
-    let mut bytes = [0u8; 64];
-    let mut t = 0;
-    while t < 64 {
-        if t % 2 == 0 {
-            bytes[t] = 8 * h + (t % 16 / 2) as u8;
-        }
-        t += 1;
-    }
-    bytes
-}
-
-/// N = 16, slabs with doubled rows: the grid (256 sums) stays in eight
-/// registers. Per correspondence the 16 rows for Φ = 0..16 are one
-/// contiguous 256-byte run (rows `(−A_i) mod N ..` of the doubled slab),
-/// four loads of four rows; a masked `vpshufb` rotates each row by `D` and
-/// widens half of it, `lo[m]` holding Θ = 0..8 and `hi[m]` Θ = 8..16 of
-/// rows Φ = 4m..4m + 4, one row per 128-bit lane.
+/// N = 16, slabs stored pre-rotated with doubled rows (see `LutTable`):
+/// the grid (256 sums) stays in eight registers. Per correspondence the 16
+/// rows for Φ = 0..16 are one contiguous 256-byte run (rows `(−A_i) mod N..`
+/// of block `D` of the slab), four loads of four rows (one per 128-bit
+/// lane) already in Θ order, widened as in the N = 128 kernel: `all[m]`
+/// sums the bytes read as 16-bit lanes, `odd[m]` their high bytes.
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
 fn add_block_16(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], acc: &mut [u16]) {
     const N: usize = 16;
-    const HALVES: [[u8; 64]; 2] = [half_indices(0), half_indices(1)];
-    let [base_lo, base_hi] = HALVES.map(|h| bytes_vector(&h));
-    let entry_mask = _mm512_set1_epi8((N - 1) as i8);
-    let mut lo = [_mm512_setzero_si512(); 4];
-    let mut hi = [_mm512_setzero_si512(); 4];
+    const BLOCK: usize = 2 * N * N;
+    let padded = slabs.padded;
+    assert!(
+        slabs.stride == N * BLOCK && PAD_BEFORE + N * slabs.stride <= padded.len(),
+        "pre-rotated slabs with doubled rows"
+    );
+    let mut all = [_mm512_setzero_si512(); 4];
+    let mut odd = [_mm512_setzero_si512(); 4];
     for c in corr {
         let (a_i, d) = shifts(N, c);
-        let slab = slabs.slab(c.z);
-        let start = (N - a_i) % N * N;
-        let dv = _mm512_set1_epi8(d as i8);
-        let idx_lo = _mm512_and_si512(_mm512_add_epi8(base_lo, dv), entry_mask);
-        let idx_hi = _mm512_and_si512(_mm512_add_epi8(base_hi, dv), entry_mask);
+        let start = PAD_BEFORE + usize::from(c.z) * slabs.stride + d * BLOCK + (N - a_i) % N * N;
         for m in 0..4 {
-            let rows = load(slab, start + 64 * m);
-            lo[m] = _mm512_add_epi16(lo[m], _mm512_maskz_shuffle_epi8(EVEN_BYTES, rows, idx_lo));
-            hi[m] = _mm512_add_epi16(hi[m], _mm512_maskz_shuffle_epi8(EVEN_BYTES, rows, idx_hi));
+            // SAFETY: `start` is at most row N − 1 of a block of 2N rows, so
+            // the 256 bytes from it lie in that block, inside `padded`
+            // (asserted above).
+            let w = unsafe { _mm512_loadu_si512(padded.as_ptr().add(start + 64 * m).cast()) };
+            all[m] = _mm512_add_epi16(all[m], w);
+            odd[m] = _mm512_add_epi16(odd[m], _mm512_srli_epi16::<8>(w));
         }
     }
-    // Row Φ = 4m + L is lane L of lo[m] followed by lane L of hi[m].
+    // Row Φ = 4m + L is lane L of lo[m] (Θ = 0..8) followed by lane L of
+    // hi[m] (Θ = 8..16).
     const FIRST: [u8; 64] = lane_pairs(0);
     const SECOND: [u8; 64] = lane_pairs(4);
     let (first, second) = (bytes_vector(&FIRST), bytes_vector(&SECOND));
     for m in 0..4 {
-        add_to(acc, 64 * m, _mm512_permutex2var_epi64(lo[m], first, hi[m]));
-        add_to(
-            acc,
-            64 * m + 32,
-            _mm512_permutex2var_epi64(lo[m], second, hi[m]),
-        );
+        let even = _mm512_sub_epi16(all[m], _mm512_slli_epi16::<8>(odd[m]));
+        let lo = _mm512_unpacklo_epi16(even, odd[m]);
+        let hi = _mm512_unpackhi_epi16(even, odd[m]);
+        add_to(acc, 64 * m, _mm512_permutex2var_epi64(lo, first, hi));
+        add_to(acc, 64 * m + 32, _mm512_permutex2var_epi64(lo, second, hi));
     }
 }
 
@@ -308,32 +294,36 @@ fn summarise(grid: &[i32], scale: f64) -> Summary {
         second = _mm512_max_epi32(second, _mm512_min_epi32(first, v));
         first = _mm512_max_epi32(first, v);
     }
-    // The two largest values with multiplicity, over the lanes' two largest
-    // and the tail.
-    let (mut firsts, mut seconds) = ([0i32; 16], [0i32; 16]);
-    store_i32(&mut firsts, first);
-    store_i32(&mut seconds, second);
+    // The two largest values with multiplicity: over the lanes' largest,
+    // then the larger of the lanes' second largest and the largest lane
+    // value left after taking out one lane holding the maximum; then the
+    // tail.
     let (mut max, mut next) = (i32::MIN, i32::MIN);
-    for &v in firsts.iter().chain(&seconds).chain(&grid[body..]) {
+    let mut take = |v: i32| {
         if v > max {
             next = max;
             max = v;
         } else if v > next {
             next = v;
         }
+    };
+    let lane_max = _mm512_reduce_max_epi32(first);
+    let at_max = _mm512_cmpeq_epi32_mask(first, _mm512_set1_epi32(lane_max));
+    // Clear the lowest set bit: the other lanes holding the maximum stay.
+    let others = _mm512_mask_mov_epi32(
+        _mm512_set1_epi32(i32::MIN),
+        !(at_max & at_max.wrapping_neg()),
+        first,
+    );
+    take(lane_max);
+    take(_mm512_reduce_max_epi32(others).max(_mm512_reduce_max_epi32(second)));
+    for &v in &grid[body..] {
+        take(v);
     }
     let argmax = first_index_of(grid, body, max);
     finish_summary(argmax, max, next, scale, |per_level| {
         rest_sum(grid, argmax, next, per_level)
     })
-}
-
-/// Stores 16 i32 lanes.
-#[inline(always)]
-fn store_i32(out: &mut [i32; 16], v: __m512i) {
-    // SAFETY: `out` holds 16 writable i32. Called only from functions with
-    // AVX-512F enabled.
-    unsafe { _mm512_storeu_si512(out.as_mut_ptr().cast(), v) }
 }
 
 /// The first index of `value` in `grid`, which holds it.
@@ -353,38 +343,51 @@ fn first_index_of(grid: &[i32], body: usize, value: i32) -> usize {
         .expect("the grid holds its maximum")
 }
 
-/// `exp_non_positive` on 16 lanes, the same IEEE operations in the same
-/// order (no fused multiply-add), so each lane is bit-identical to it.
+/// `exp_non_positive` on `K` vectors of 16 lanes, the same IEEE operations
+/// in the same order (no fused multiply-add), so each lane is bit-identical
+/// to it. The K vectors go through each step together: the polynomial is a
+/// long dependency chain, and interleaving independent chains keeps both
+/// vector ports busy.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
-fn exp16(x: __m512) -> __m512 {
+fn exp16<const K: usize>(x: [__m512; K]) -> [__m512; K] {
     use exp_constants::*;
     let flush = _mm512_set1_ps(FLUSH);
-    let clamped = _mm512_max_ps(x, flush);
     let round = _mm512_set1_ps(ROUND);
-    let rounded = _mm512_add_ps(_mm512_mul_ps(clamped, _mm512_set1_ps(LOG2_E)), round);
-    let k = _mm512_sub_ps(rounded, round);
-    let r = _mm512_sub_ps(
-        _mm512_sub_ps(clamped, _mm512_mul_ps(k, _mm512_set1_ps(LN2_HI))),
-        _mm512_mul_ps(k, _mm512_set1_ps(LN2_LO)),
-    );
-    let mut p = _mm512_set1_ps(TAYLOR[0]);
-    for &c in &TAYLOR[1..] {
-        p = _mm512_add_ps(_mm512_mul_ps(p, r), _mm512_set1_ps(c));
+    let clamped = x.map(|x| _mm512_max_ps(x, flush));
+    let rounded = clamped.map(|c| _mm512_add_ps(_mm512_mul_ps(c, _mm512_set1_ps(LOG2_E)), round));
+    let mut r = [_mm512_set1_ps(0.0); K];
+    for j in 0..K {
+        let k = _mm512_sub_ps(rounded[j], round);
+        r[j] = _mm512_sub_ps(
+            _mm512_sub_ps(clamped[j], _mm512_mul_ps(k, _mm512_set1_ps(LN2_HI))),
+            _mm512_mul_ps(k, _mm512_set1_ps(LN2_LO)),
+        );
     }
-    let exponent = _mm512_sub_epi32(
-        _mm512_castps_si512(rounded),
-        _mm512_set1_epi32(EXPONENT_BIAS as i32),
-    );
-    let two_k = _mm512_castsi512_ps(_mm512_slli_epi32::<23>(exponent));
-    // Lanes below the flush threshold are 0.
-    let kept = !_mm512_cmplt_ps_mask(x, flush);
-    _mm512_maskz_mov_ps(kept, _mm512_mul_ps(p, two_k))
+    let mut p = [_mm512_set1_ps(TAYLOR[0]); K];
+    for &c in &TAYLOR[1..] {
+        for j in 0..K {
+            p[j] = _mm512_add_ps(_mm512_mul_ps(p[j], r[j]), _mm512_set1_ps(c));
+        }
+    }
+    let mut out = [_mm512_set1_ps(0.0); K];
+    for j in 0..K {
+        let exponent = _mm512_sub_epi32(
+            _mm512_castps_si512(rounded[j]),
+            _mm512_set1_epi32(EXPONENT_BIAS as i32),
+        );
+        let two_k = _mm512_castsi512_ps(_mm512_slli_epi32::<23>(exponent));
+        // Lanes below the flush threshold are 0.
+        let kept = !_mm512_cmplt_ps_mask(x[j], flush);
+        out[j] = _mm512_maskz_mov_ps(kept, _mm512_mul_ps(p[j], two_k));
+    }
+    out
 }
 
-/// `super::rest_sum` on 16 lanes at a time: lanes 0..8 and 8..16 of the f64
-/// sums are two registers, each chunk adds its first eight terms to the
-/// first and the rest to the second, as the scalar lanes do.
+/// `super::rest_sum` on 16 lanes at a time: [`SUM_GROUP`] chunks are
+/// evaluated together, added in f32 as the scalar lanes are, then lanes
+/// 0..8 and 8..16 go to two registers of f64 sums. A group whose terms are
+/// all exact zeros is skipped (skipping zeros changes nothing).
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
 fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
@@ -393,19 +396,43 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
     let shift_v = _mm512_set1_epi32(shift);
     let floor = _mm512_set1_epi32(-(1 << 24));
     let per_level_v = _mm512_set1_ps(per_level);
-    let (mut low, mut high) = (_mm512_setzero_pd(), _mm512_setzero_pd());
-    for at in (0..body).step_by(SUM_LANES) {
-        let v = load_i32(grid, at);
-        if _mm512_cmplt_epi32_mask(v, negligible) == u16::MAX {
-            continue;
-        }
+    let x = |v: __m512i| {
         let difference = _mm512_max_epi32(_mm512_sub_epi32(v, shift_v), floor);
-        let mut terms = exp16(_mm512_mul_ps(_mm512_cvtepi32_ps(difference), per_level_v));
-        if (at..at + SUM_LANES).contains(&skip) {
-            terms = _mm512_maskz_mov_ps(!(1u16 << (skip - at)), terms);
+        _mm512_mul_ps(_mm512_cvtepi32_ps(difference), per_level_v)
+    };
+    // The terms of the chunk at `from`, without the skipped index.
+    let without_skip = |from: usize, terms: __m512| {
+        if (from..from + SUM_LANES).contains(&skip) {
+            _mm512_maskz_mov_ps(!(1u16 << (skip - from)), terms)
+        } else {
+            terms
         }
+    };
+    let (mut low, mut high) = (_mm512_setzero_pd(), _mm512_setzero_pd());
+    let mut add = |terms: __m512| {
         low = _mm512_add_pd(low, _mm512_cvtps_pd(_mm512_castps512_ps256(terms)));
         high = _mm512_add_pd(high, _mm512_cvtps_pd(_mm512_extractf32x8_ps::<1>(terms)));
+    };
+    let group = SUM_GROUP * SUM_LANES;
+    let groups = body - body % group;
+    for at in (0..groups).step_by(group) {
+        let v: [__m512i; SUM_GROUP] = std::array::from_fn(|j| load_i32(grid, at + j * SUM_LANES));
+        if v.iter()
+            .all(|&v| _mm512_cmplt_epi32_mask(v, negligible) == u16::MAX)
+        {
+            continue;
+        }
+        let mut t = exp16(v.map(x));
+        for (j, t) in t.iter_mut().enumerate() {
+            *t = without_skip(at + j * SUM_LANES, *t);
+        }
+        add(_mm512_add_ps(
+            _mm512_add_ps(t[0], t[1]),
+            _mm512_add_ps(t[2], t[3]),
+        ));
+    }
+    for at in (groups..body).step_by(SUM_LANES) {
+        add(without_skip(at, exp16([x(load_i32(grid, at))])[0]));
     }
     let mut lanes = [0f64; SUM_LANES];
     // SAFETY: `lanes` holds 16 writable f64, 8 per store.
@@ -413,10 +440,10 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
         _mm512_storeu_pd(lanes.as_mut_ptr(), low);
         _mm512_storeu_pd(lanes.as_mut_ptr().add(8), high);
     }
-    let mut total = lanes.iter().fold(0.0, |total, &lane| total + lane);
+    let mut total = fold_lanes(&lanes);
     for (i, &v) in grid.iter().enumerate().skip(body) {
         if i != skip {
-            total += rest_term(v, shift, per_level);
+            total += f64::from(rest_term(v, shift, per_level));
         }
     }
     total
