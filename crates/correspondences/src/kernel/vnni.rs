@@ -52,15 +52,6 @@ const UNIT: f64 = f32::EPSILON as f64 / 2.0;
 /// can lose (2⁻¹⁵⁰), doubled for head room.
 const TINY: f64 = 1.401298464324817e-45;
 
-/// An upper bound on the root of an exact sum of `dim` squares from its f32
-/// value `sum`, whatever the order or FMA use: the sum errs by at most
-/// `γ_dim` relative (Higham §3.1; `2 (dim + 2) u` covers it and the f64 steps
-/// here) plus `TINY` per underflowing square.
-fn root_bound(sum: f32, dim: usize) -> f64 {
-    ((f64::from(sum) + dim as f64 * TINY) * (1.0 + 2.0 * (dim as f64 + 2.0) * UNIT)).sqrt()
-        * (1.0 + 1e-15)
-}
-
 /// One set of descriptors quantised row by row and packed in panels of `NB`
 /// rows, `[panel][group][c][4]`: one 64-byte vector per group of four
 /// dimensions holds the codes of the panel's 16 rows, the layout `vpdpbusd`
@@ -76,11 +67,17 @@ pub(crate) struct Panels {
     step: Vec<f32>,
     scale: Vec<f32>,
     /// Per row: the f32 squared norm of the original row (`+∞` past the
-    /// rows, so padding never wins) and of its error `x − x̃` (see
-    /// [`Panels::norms`]); summation order as it comes, the bounds hold for
-    /// any.
+    /// rows, so padding never wins; summation order as it comes, the bounds
+    /// hold for any).
     norm_sq: Vec<f32>,
-    err_sq: Vec<f32>,
+    /// Per row: upper bounds on `|x|` and `|x − x̃|` (see [`Panels::new`]);
+    /// `|x̃| ≤ |x| + |x − x̃|`. And their largest values (padding included,
+    /// which is about 0).
+    norm: Vec<f64>,
+    err: Vec<f64>,
+    max_norm: f64,
+    max_err: f64,
+    max_deq: f64,
     rows: usize,
     panels: usize,
     groups: usize,
@@ -102,7 +99,11 @@ impl Panels {
             step: vec![0.0; panels * NB],
             scale: vec![0.0; panels * NB],
             norm_sq: vec![f32::INFINITY; panels * NB],
-            err_sq: vec![0.0; panels * NB],
+            norm: vec![0.0; panels * NB],
+            err: vec![0.0; panels * NB],
+            max_norm: 0.0,
+            max_err: 0.0,
+            max_deq: 0.0,
             rows,
             panels,
             groups,
@@ -116,6 +117,35 @@ impl Panels {
         let (lo, hi) = (_mm512_set1_epi32(-127), _mm512_set1_epi32(127));
         let byte = _mm512_set1_epi32(0xff);
         let flip = _mm512_set1_epi32(if unsigned { 0x8080_8080u32 as i32 } else { 0 });
+        // Upper bounds on |x| and |x − x̃|, eight lanes at a time, from the
+        // f32 sums of squares: a sum of `dim` squares errs by at most `γ_dim`
+        // relative in any order, FMA or not (Higham §3.1; `2 (dim + 2) u`
+        // covers it and the f64 steps here), plus TINY per underflowing
+        // square; and each component of x − code · step is rounded once
+        // (an FMA), so it errs by relative u (plus TINY if it underflows).
+        let roots = |sum: __m256| {
+            let s = _mm512_add_pd(_mm512_cvtps_pd(sum), _mm512_set1_pd(dim as f64 * TINY));
+            let s = _mm512_mul_pd(s, _mm512_set1_pd(1.0 + 2.0 * (dim as f64 + 2.0) * UNIT));
+            _mm512_mul_pd(_mm512_sqrt_pd(s), _mm512_set1_pd(1.0 + 1e-15))
+        };
+        let err_roots = |sum: __m256| {
+            _mm512_fmadd_pd(
+                roots(sum),
+                _mm512_set1_pd(1.0 + 2.0 * UNIT),
+                _mm512_set1_pd((dim as f64).sqrt() * TINY),
+            )
+        };
+        let halves = |v: __m512| {
+            (
+                _mm512_castps512_ps256(v),
+                _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(v))),
+            )
+        };
+        let (mut max_norm, mut max_err, mut max_deq) = (
+            _mm512_setzero_pd(),
+            _mm512_setzero_pd(),
+            _mm512_setzero_pd(),
+        );
         for p in 0..panels {
             let live = NB.min(rows - p * NB);
             let mask = ((1u32 << live) - 1) as __mmask16;
@@ -189,43 +219,26 @@ impl Panels {
                 _mm512_storeu_ps(out.step[lanes.clone()].as_mut_ptr(), step);
                 _mm512_storeu_ps(out.scale[lanes.clone()].as_mut_ptr(), scale);
                 _mm512_storeu_ps(out.norm_sq[lanes.clone()].as_mut_ptr(), norm_sq);
-                _mm512_storeu_ps(out.err_sq[lanes].as_mut_ptr(), e);
+            }
+            let ((n_lo, n_hi), (e_lo, e_hi)) = (halves(n), halves(e));
+            for (h, (n, e)) in [(n_lo, e_lo), (n_hi, e_hi)].into_iter().enumerate() {
+                let (norm, err) = (roots(n), err_roots(e));
+                max_norm = _mm512_max_pd(max_norm, norm);
+                max_err = _mm512_max_pd(max_err, err);
+                max_deq = _mm512_max_pd(max_deq, _mm512_add_pd(norm, err));
+                let at = p * NB + 8 * h;
+                // SAFETY: eight values at `at`, inside this panel's lanes.
+                unsafe {
+                    _mm512_storeu_pd(out.norm[at..at + 8].as_mut_ptr(), norm);
+                    _mm512_storeu_pd(out.err[at..at + 8].as_mut_ptr(), err);
+                }
             }
         }
+        out.max_norm = _mm512_reduce_max_pd(max_norm);
+        out.max_err = _mm512_reduce_max_pd(max_err);
+        out.max_deq = _mm512_reduce_max_pd(max_deq);
         out
     }
-
-    /// Upper bounds on `|x|`, `|x̃|` and `|x − x̃|` of every (real) row, from
-    /// the f32 sums: `x − code · step` is rounded once (an FMA), so it errs
-    /// by relative `u` (plus `TINY` if it underflows) per component; and
-    /// `|x̃| ≤ |x| + |x − x̃|`.
-    fn norms(&self) -> Norms {
-        let dim = self.groups * GROUP;
-        let norm: Vec<f64> = self.norm_sq[..self.rows]
-            .iter()
-            .map(|&s| root_bound(s, dim))
-            .collect();
-        let err: Vec<f64> = self.err_sq[..self.rows]
-            .iter()
-            .map(|&s| root_bound(s, dim) * (1.0 + 2.0 * UNIT) + (dim as f64).sqrt() * TINY)
-            .collect();
-        let deq: Vec<f64> = norm.iter().zip(&err).map(|(n, e)| n + e).collect();
-        let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
-        Norms {
-            max: [max(&norm), max(&deq), max(&err)],
-            norm,
-            deq,
-            err,
-        }
-    }
-}
-
-/// [`Panels::norms`]: per row and the largest (`[norm, deq, err]`).
-struct Norms {
-    norm: Vec<f64>,
-    deq: Vec<f64>,
-    err: Vec<f64>,
-    max: [f64; 3],
 }
 
 /// The approximate squared distance from the exact integer dot product `dot`
@@ -396,9 +409,8 @@ pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Option<Approx> {
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
 fn approximate_vnni(a: &[f32], b: &[f32], dim: usize) -> Option<Approx> {
     let (pa, pb) = (Panels::new(a, dim, true), Panels::new(b, dim, false));
-    let (na, nb) = (pa.norms(), pb.norms());
-    let [_, max_deq_a, max_err_a] = na.max;
-    let [max_b, max_deq_b, max_err_b] = nb.max;
+    let (max_deq_a, max_err_a) = (pa.max_deq, pa.max_err);
+    let (max_b, max_deq_b, max_err_b) = (pb.max_norm, pb.max_deq, pb.max_err);
     // |x̃| ≥ |x| is possible, so the rounding terms take the larger.
     let (big_a, big_b) = (max_deq_a * max_deq_a, max_deq_b * max_deq_b);
     if big_a.max(big_b) > MAX_NORM_SQ {
@@ -413,14 +425,14 @@ fn approximate_vnni(a: &[f32], b: &[f32], dim: usize) -> Option<Approx> {
     };
     let row_bound: Vec<f64> = (0..pa.rows)
         .map(|i| {
-            2.0 * (na.err[i] * max_b + na.deq[i] * max_err_b)
-                + rounding(na.deq[i] * na.deq[i], big_b)
+            let deq = pa.norm[i] + pa.err[i];
+            2.0 * (pa.err[i] * max_b + deq * max_err_b) + rounding(deq * deq, big_b)
         })
         .collect();
     let col_bound: Vec<f64> = (0..pb.rows)
         .map(|j| {
-            2.0 * (max_err_a * nb.norm[j] + max_deq_a * nb.err[j])
-                + rounding(big_a, nb.deq[j] * nb.deq[j])
+            let deq = pb.norm[j] + pb.err[j];
+            2.0 * (max_err_a * pb.norm[j] + max_deq_a * pb.err[j]) + rounding(big_a, deq * deq)
         })
         .collect();
     let low_mask = key_mask(pb.panels).expect("checked by approximate");
