@@ -1156,6 +1156,83 @@ pub(crate) fn approximations() -> Vec<(&'static str, Approximate)> {
     out
 }
 
+/// Uniform in [-1, 1).
+#[cfg(test)]
+fn stress_uniform(rng: &mut rand_pcg::Pcg64) -> f32 {
+    use rand::Rng;
+    (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32 * 2.0 - 1.0
+}
+
+/// Sets that stress the int8 quantisation (see `vnni`), as (name, dim, a,
+/// b), for tests of the kernels and of the matcher.
+#[cfg(test)]
+pub(crate) fn quantisation_stress() -> Vec<(&'static str, usize, Vec<f32>, Vec<f32>)> {
+    use rand::SeedableRng;
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(4);
+    let mut rows = |n: usize, dim: usize, scale: f32| -> Vec<f32> {
+        (0..n * dim)
+            .map(|_| scale * stress_uniform(&mut rng))
+            .collect()
+    };
+    let mut cases = Vec::new();
+    // Every component at ±max (codes ±127 exactly), and the same rows
+    // with one component moved by a fraction of a step.
+    let signs: Vec<f32> = rows(40, 32, 1.0)
+        .iter()
+        .map(|&x| if x < 0.0 { -0.25 } else { 0.25 })
+        .collect();
+    let mut nudged = signs.clone();
+    for (i, x) in nudged.iter_mut().enumerate().step_by(37) {
+        *x *= 1.0 - 1e-3 * (i % 5) as f32;
+    }
+    cases.push(("at max", 32, signs, nudged));
+    // Many near ties: b is 30 copies of a few rows of a, each moved by
+    // much less than the quantisation error.
+    let a = rows(20, 32, 1.0);
+    let noise = rows(90, 32, 1e-4);
+    let b: Vec<f32> = (0..90)
+        .flat_map(|j| (0..32).map(move |k| (j, k)))
+        .map(|(j, k)| a[(j % 3) * 32 + k] + noise[j * 32 + k])
+        .collect();
+    cases.push(("near ties", 32, a, b));
+    // Zero rows among others, odd dimension.
+    let mut a = rows(30, 7, 1.0);
+    let mut b = rows(25, 7, 1.0);
+    a[7..14].fill(0.0);
+    b[..7].fill(0.0);
+    b[14..21].fill(0.0);
+    cases.push(("zeros", 7, a, b));
+    // Rows of very different norms (1e-3 to 1e3), not unit-normalised.
+    let mut a = rows(50, 64, 1.0);
+    let mut b = rows(60, 64, 1.0);
+    for (r, row) in a
+        .chunks_exact_mut(64)
+        .chain(b.chunks_exact_mut(64))
+        .enumerate()
+    {
+        let s = 10f32.powi((r % 7) as i32 - 3);
+        row.iter_mut().for_each(|x| *x *= s);
+    }
+    cases.push(("mixed norms", 64, a, b));
+    // Large magnitudes (squared norms about 1e26, still in range).
+    cases.push(("large", 128, rows(20, 128, 1e12), rows(33, 128, 1e12)));
+    // Tiny and subnormal values.
+    cases.push(("tiny", 32, rows(20, 32, 1e-30), rows(20, 32, 1e-30)));
+    cases.push(("subnormal", 5, rows(20, 5, 1e-39), rows(21, 5, 1e-39)));
+    // One large component per row, the others small: most quantise to 0.
+    let mut a = rows(40, 32, 1e-3);
+    let mut b = rows(40, 32, 1e-3);
+    for (r, row) in a
+        .chunks_exact_mut(32)
+        .chain(b.chunks_exact_mut(32))
+        .enumerate()
+    {
+        row[r % 32] = 1.0;
+    }
+    cases.push(("one spike", 32, a, b));
+    cases
+}
+
 /// Every kernel copy this CPU can run, by name, for tests.
 #[cfg(test)]
 pub(crate) fn kernels() -> Vec<(&'static str, Pass)> {

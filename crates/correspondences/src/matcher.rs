@@ -608,4 +608,74 @@ mod tests {
         }
         assert!(matched > 0);
     }
+
+    /// Every approximate pass (the int8 one above all, whose bound is about
+    /// 0.02 on unit rows) gives the naive result on inputs that stress the
+    /// quantisation, and on decisions that sit inside its error: ratio tests
+    /// within a few per cent of the threshold (so the top two are re-checked
+    /// exactly) and rows whose three nearest columns share one lane of the
+    /// kernel (so only a floor of the third is known and the whole row is
+    /// re-checked).
+    #[test]
+    fn every_pass_matches_like_the_naive_reference_under_quantisation_stress() {
+        let mut cases: Vec<(usize, Vec<f32>, Vec<f32>)> = kernel::quantisation_stress()
+            .into_iter()
+            .map(|(_, dim, a, b)| (dim, a, b))
+            .collect();
+        // Ratio test near its threshold: t1 = 0.8 · t2 · (1 + δ) with δ
+        // across the int8 error band.
+        let dim = 32;
+        let deltas: Vec<f32> = (-40..=40).map(|k| k as f32 * 2.5e-3).collect();
+        let (x, mut b) = related(17, deltas.len(), 40, dim, true);
+        let (dirs, _) = related(18, 2 * deltas.len(), 0, dim, true);
+        for (i, row) in x.chunks_exact(dim).enumerate() {
+            for (t, u) in [(0.8 * 0.5 * (1.0 + deltas[i]), 2 * i), (0.5, 2 * i + 1)] {
+                b.extend(
+                    row.iter()
+                        .zip(&dirs[u * dim..(u + 1) * dim])
+                        .map(|(&r, &d)| r + t * d),
+                );
+            }
+        }
+        cases.push((dim, x, b));
+        // Three near copies of each row of `a` in columns c, c + 16, c + 32
+        // (one lane), the rest distractors.
+        let (a, mut b) = related(19, 16, 48, dim, true);
+        let (noise, _) = related(20, 48, 0, dim, false);
+        for (j, row) in b.chunks_exact_mut(dim).enumerate() {
+            let src = &a[(j % 16) * dim..(j % 16 + 1) * dim];
+            for (k, v) in row.iter_mut().enumerate() {
+                *v = src[k] + 0.02 * (1.0 + (j / 16) as f32) * noise[j * dim + k];
+            }
+        }
+        let (extra, _) = related(21, 100, 0, dim, true);
+        b.extend(extra);
+        cases.push((dim, a, b));
+        let configs = [
+            MatchConfig::default(),
+            MatchConfig {
+                mutual_check: false,
+                ..MatchConfig::default()
+            },
+        ];
+        let mut matched = 0;
+        for (name, approximate) in kernel::approximations() {
+            for (dim, a, b) in &cases {
+                let sa = DescriptorSet::new(a, *dim, None).expect("valid");
+                let sb = DescriptorSet::new(b, *dim, None).expect("valid");
+                for config in &configs {
+                    let naive = match_descriptors_naive(&sa, &sb, config).expect("valid");
+                    let fast = match_dense_with(a, b, *dim, config, approximate);
+                    assert_eq!(pairs(&fast), pairs(&naive), "{name} dim {dim} {config:?}");
+                    for (f, n) in fast.iter().zip(&naive) {
+                        // Both take the distance of the pair from
+                        // `exact_distance_sq`.
+                        assert_eq!(f.distance.to_bits(), n.distance.to_bits(), "{name}");
+                    }
+                    matched += fast.len();
+                }
+            }
+        }
+        assert!(matched > 0);
+    }
 }
