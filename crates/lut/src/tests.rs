@@ -903,3 +903,22 @@ fn eight_bit_rounding_against_the_sixteen_bit_table() {
         );
     }
 }
+
+#[test]
+fn the_score_pose_is_the_best_bins_centre() {
+    let mut rng = Pcg64::seed_from_u64(51);
+    for n_bins in [4u16, 16, 20, 128] {
+        let table = random_table(n_bins, 500 + u64::from(n_bins));
+        let binning = table.binning();
+        for _ in 0..20 {
+            let c = random_correspondences(&mut rng, n_bins, 10);
+            let score = table.score(&c).expect("bins in range");
+            let centre = binning.pose_bin_centre(PoseBin {
+                theta_bin: score.theta_bin,
+                phi_bin: score.phi_bin,
+            });
+            assert_eq!(score.pose.theta_rad.to_bits(), centre.theta_rad.to_bits());
+            assert_eq!(score.pose.phi_rad.to_bits(), centre.phi_rad.to_bits());
+        }
+    }
+}

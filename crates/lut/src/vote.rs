@@ -5,26 +5,33 @@
 //! `(A_i, A_j, Z)` adds to pose `(Φ, Θ)` the entry at row
 //! `R = (Φ − A_i) mod N` and column `E = (Θ + D) mod N`, `D = (A_j − A_i)
 //! mod N`: its whole contribution is slab `Z` shifted cyclically by `A_i`
-//! rows and `D` columns. The vote walks the correspondences, reads each one's
-//! slab front to back (sequential, so the hardware prefetcher streams it)
-//! and adds row `R` into grid row `Φ = (R + A_i) mod N`, rotated by `D`.
+//! rows and `D` columns, so every correspondence reads its slab once, row
+//! `R` going into grid row `Φ = (R + A_i) mod N`, rotated by `D`.
 //!
 //! Departure from a float accumulator, for speed: the table holds `log h` as
 //! 8-bit costs (see `LutTable`), and a block of up to 257 correspondences is
 //! summed in 16-bit integers (`255 · 257 = 65535`, so they cannot overflow;
-//! N² of them, 32 KiB for N = 128, stay in L1), then subtracted from 32-bit
+//! N² of them, 32 KiB for N = 128, fit L1), then subtracted from 32-bit
 //! level sums. The sums are exact integers, so they do not depend on the
 //! order of the correspondences, and the summary works on exact differences.
 //!
 //! The kernel is compiled three times: for the baseline target, with AVX2,
-//! and with AVX-512 (F, BW, DQ, VBMI), chosen at run time. The AVX-512 copy has
-//! hand-written inner loops for the presets: for N = 128 one masked byte
-//! permute (`vpermt2b`) rotates a 128-byte row by `D` and widens 32 entries
-//! to 16 bits at once; for N = 16 the whole grid lives in eight registers and
-//! one masked in-lane shuffle (`vpshufb`) rotates and widens four rows. All
-//! copies compute the same integers and the same IEEE operations in the same
-//! order (no fused multiply-add, no reassociation), so their results are
-//! identical bit for bit.
+//! and with AVX-512 (F, BW, DQ, VBMI), chosen at run time. The portable loop
+//! (also the AVX2 one, auto-vectorised) is correspondence-outer: slab rows
+//! front to back into a 16-bit grid in L1. The AVX-512 copy has hand-written
+//! loops for the presets: for N = 128, Φ-outer with four grid rows in
+//! registers, each row read with unaligned loads at `D` (a byte blend for
+//! the half that wraps) and widened without shuffles; for N = 16 the grid
+//! lives in eight registers and the slabs are stored pre-rotated, so a
+//! correspondence is four loads and twelve adds or shifts. Its summary runs
+//! the exponential on 16 lanes. All copies compute the same integers and
+//! the same IEEE operations in the same order (no fused multiply-add, no
+//! reassociation), so their results are identical bit for bit.
+//!
+//! Measured on the development machine (Sapphire-Rapids-class Xeon, one
+//! core, 50 correspondences): LUT16 0.47 µs per pair (1.48 µs with the
+//! 16-bit Φ-outer AVX2 vote), LUT128 about 30 µs (117 µs), of which about
+//! 7 µs is the summary's 16384 exponentials.
 
 use dataset::RelativePose;
 
@@ -246,8 +253,16 @@ pub(crate) fn vote_blocks(
 ) {
     let cells = n * n;
     scratch.levels.clear();
-    scratch.levels.resize(cells, 0);
     scratch.block.resize(cells, 0);
+    if corr.len() <= BLOCK {
+        // One block (the usual case): the levels are its negated sums.
+        scratch.block.fill(0);
+        add_block(corr, &mut scratch.block, &mut scratch.streams);
+        let negated = scratch.block.iter().map(|&cost| -i32::from(cost));
+        scratch.levels.extend(negated);
+        return;
+    }
+    scratch.levels.resize(cells, 0);
     for block in corr.chunks(BLOCK) {
         scratch.block.fill(0);
         add_block(block, &mut scratch.block, &mut scratch.streams);
