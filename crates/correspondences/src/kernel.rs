@@ -484,10 +484,75 @@ trait Isa {
     fn row_update(l: &mut RowLanes, d: &[f32; NB], panel: u32, low_mask: u32);
     /// Offers distances `d` of row `i` to a panel's column lanes.
     fn col_update(l: &mut ColLanes, d: &[f32; NB], i: u32);
+    /// Offers a tile's distances (rows `r0 .. r0 + live`, panels
+    /// `p0 .. p0 + np`) to the rows' lanes and to the columns' tops: each
+    /// row's panels in order, each column's rows in order.
+    #[inline(always)]
+    fn tile_update(tile: TileUpdate, lanes: &mut [RowLanes; TR], cols: &mut ColTops) {
+        tile_update_steps::<Self>(tile, lanes, cols);
+    }
     /// Merges the lanes of a row into its top three.
     fn reduce(l: &RowLanes, low_mask: u32) -> RowTop {
         reduce_lanes(l, low_mask)
     }
+}
+
+/// [`Isa::tile_update`] one [`Isa::row_update`] and [`Isa::col_update`] at
+/// a time.
+#[inline(always)]
+fn tile_update_steps<I: Isa + ?Sized>(
+    tile: TileUpdate,
+    lanes: &mut [RowLanes; TR],
+    cols: &mut ColTops,
+) {
+    let TileUpdate {
+        buf,
+        r0,
+        live,
+        p0,
+        np,
+        low_mask,
+    } = tile;
+    for (r, lane) in lanes.iter_mut().enumerate().take(live) {
+        let mut l = *lane;
+        for q in 0..np {
+            let d: &[f32; NB] = buf[r][q * NB..(q + 1) * NB]
+                .try_into()
+                .expect("panel-sized");
+            I::row_update(&mut l, d, (p0 + q) as u32, low_mask);
+        }
+        *lane = l;
+    }
+    for q in 0..np {
+        let span = (p0 + q) * NB..(p0 + q + 1) * NB;
+        let mut col = ColLanes {
+            v1: cols.first_sq[span.clone()].try_into().expect("panel-sized"),
+            v2: cols.second_sq[span.clone()]
+                .try_into()
+                .expect("panel-sized"),
+            i1: cols.index[span.clone()].try_into().expect("panel-sized"),
+        };
+        for r in 0..live {
+            let d: &[f32; NB] = buf[r][q * NB..(q + 1) * NB]
+                .try_into()
+                .expect("panel-sized");
+            I::col_update(&mut col, d, (r0 + r) as u32);
+        }
+        cols.first_sq[span.clone()].copy_from_slice(&col.v1);
+        cols.second_sq[span.clone()].copy_from_slice(&col.v2);
+        cols.index[span].copy_from_slice(&col.i1);
+    }
+}
+
+/// One tile of distances for [`Isa::tile_update`].
+#[derive(Clone, Copy)]
+struct TileUpdate<'a> {
+    buf: &'a TileBuf,
+    r0: usize,
+    live: usize,
+    p0: usize,
+    np: usize,
+    low_mask: u32,
 }
 
 /// Plain Rust: whatever the compile target offers.
@@ -800,9 +865,85 @@ impl Isa for Avx512 {
     }
 
     #[inline(always)]
+    fn tile_update(tile: TileUpdate, lanes: &mut [RowLanes; TR], cols: &mut ColTops) {
+        // SAFETY: as in `row_update`.
+        unsafe { tile_update_avx512(tile, lanes, cols) }
+    }
+
+    #[inline(always)]
     fn reduce(l: &RowLanes, low_mask: u32) -> RowTop {
         // SAFETY: as in `row_update`.
         unsafe { reduce_avx512(l, low_mask) }
+    }
+}
+
+/// [`Isa::tile_update`] in one sweep over the tile: the column tops of all
+/// `TP` panels stay in registers (24 of 32) while each row's lanes pass
+/// through, so every distance is loaded once and no state goes back to
+/// memory inside the tile. Same updates in the same order as
+/// [`row_update_avx512`] and [`col_update_avx512`]; partial tiles use those.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn tile_update_avx512(tile: TileUpdate, lanes: &mut [RowLanes; TR], cols: &mut ColTops) {
+    use std::arch::x86_64::*;
+    let TileUpdate {
+        buf,
+        r0,
+        live,
+        p0,
+        np,
+        low_mask,
+    } = tile;
+    let base = p0 * NB;
+    let span = base..base + TC;
+    if np != TP {
+        tile_update_steps::<Avx512>(tile, lanes, cols);
+        return;
+    }
+    let first: &mut [f32; TC] = (&mut cols.first_sq[span.clone()]).try_into().expect("tile");
+    let second: &mut [f32; TC] = (&mut cols.second_sq[span.clone()])
+        .try_into()
+        .expect("tile");
+    let index: &mut [u32; TC] = (&mut cols.index[span]).try_into().expect("tile");
+    let keep = _mm512_set1_epi32(!low_mask as i32);
+    // SAFETY: `first`, `second`, `index` and every row of `buf` hold TC =
+    // TP · NB values, read and written at q · NB .. (q + 1) · NB, q < TP;
+    // the lane arrays hold NB values each.
+    unsafe {
+        let mut c1: [__m512; TP] =
+            std::array::from_fn(|q| _mm512_loadu_ps(first.as_ptr().add(q * NB)));
+        let mut c2: [__m512; TP] =
+            std::array::from_fn(|q| _mm512_loadu_ps(second.as_ptr().add(q * NB)));
+        let mut ci: [__m512i; TP] =
+            std::array::from_fn(|q| _mm512_loadu_si512(index.as_ptr().add(q * NB).cast()));
+        for (r, (lane, row)) in lanes.iter_mut().zip(buf).enumerate().take(live) {
+            let mut v1 = _mm512_loadu_ps(lane.v1.as_ptr());
+            let mut v2 = _mm512_loadu_ps(lane.v2.as_ptr());
+            let iv = _mm512_set1_epi32((r0 + r) as i32);
+            for q in 0..TP {
+                let x = _mm512_loadu_ps(row.as_ptr().add(q * NB));
+                let k = _mm512_castsi512_ps(_mm512_ternarylogic_epi32::<0xEA>(
+                    _mm512_castps_si512(x),
+                    keep,
+                    _mm512_set1_epi32((p0 + q) as i32),
+                ));
+                let t = _mm512_max_ps(v1, k);
+                v1 = _mm512_min_ps(k, v1);
+                v2 = _mm512_min_ps(t, v2);
+                let m1 = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(x, c1[q]);
+                c2[q] = _mm512_min_ps(_mm512_max_ps(c1[q], x), c2[q]);
+                c1[q] = _mm512_min_ps(x, c1[q]);
+                ci[q] = _mm512_mask_mov_epi32(ci[q], m1, iv);
+            }
+            _mm512_storeu_ps(lane.v1.as_mut_ptr(), v1);
+            _mm512_storeu_ps(lane.v2.as_mut_ptr(), v2);
+        }
+        for q in 0..TP {
+            _mm512_storeu_ps(first.as_mut_ptr().add(q * NB), c1[q]);
+            _mm512_storeu_ps(second.as_mut_ptr().add(q * NB), c2[q]);
+            _mm512_storeu_si512(index.as_mut_ptr().add(q * NB).cast(), ci[q]);
+        }
     }
 }
 
@@ -1051,35 +1192,15 @@ fn pass_core<T: Tiles, I: Isa>(tiles: &mut T, rows: &mut [RowTop], cols: &mut Co
         for p0 in (0..panels).step_by(TP) {
             let np = TP.min(panels - p0);
             tiles.fill(r0, live, p0, np, &mut buf);
-            for (r, lane) in lanes.iter_mut().enumerate().take(live) {
-                let mut l = *lane;
-                for q in 0..np {
-                    let d: &[f32; NB] = buf[r][q * NB..(q + 1) * NB]
-                        .try_into()
-                        .expect("panel-sized");
-                    I::row_update(&mut l, d, (p0 + q) as u32, low_mask);
-                }
-                *lane = l;
-            }
-            for q in 0..np {
-                let span = (p0 + q) * NB..(p0 + q + 1) * NB;
-                let mut col = ColLanes {
-                    v1: cols.first_sq[span.clone()].try_into().expect("panel-sized"),
-                    v2: cols.second_sq[span.clone()]
-                        .try_into()
-                        .expect("panel-sized"),
-                    i1: cols.index[span.clone()].try_into().expect("panel-sized"),
-                };
-                for r in 0..live {
-                    let d: &[f32; NB] = buf[r][q * NB..(q + 1) * NB]
-                        .try_into()
-                        .expect("panel-sized");
-                    I::col_update(&mut col, d, (r0 + r) as u32);
-                }
-                cols.first_sq[span.clone()].copy_from_slice(&col.v1);
-                cols.second_sq[span.clone()].copy_from_slice(&col.v2);
-                cols.index[span].copy_from_slice(&col.i1);
-            }
+            let tile = TileUpdate {
+                buf: &buf,
+                r0,
+                live,
+                p0,
+                np,
+                low_mask,
+            };
+            I::tile_update(tile, &mut lanes, cols);
         }
         for (r, l) in lanes.iter().enumerate().take(live) {
             rows[r0 + r] = I::reduce(l, low_mask);
@@ -1396,6 +1517,53 @@ mod tests {
             assert_eq!(packed.data[at], -2.0 * b[j * dim + k]);
             let want: Vec<f32> = a.chunks_exact(dim).map(norm_sq).collect();
             assert_eq!(na, want);
+        }
+    }
+
+    /// The fused AVX-512 tile update leaves the lanes and column tops
+    /// exactly as the portable one-step-at-a-time updates do, ties included
+    /// (values drawn from a few levels), for full and partial tiles.
+    #[test]
+    fn fused_tile_update_equals_the_step_by_step_one() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !std::arch::is_x86_feature_detected!("avx512f") {
+                return;
+            }
+            let mut state = 99u64;
+            let mut next = move || {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (state >> 60) as f32 * 0.25
+            };
+            for (live, np, r0, p0) in [(TR, TP, 48, 8), (5, TP, 0, 0), (TR, 3, 24, 16)] {
+                let mut buf: TileBuf = [[0.0; TC]; TR];
+                buf.iter_mut().flatten().for_each(|x| *x = next());
+                let tile = TileUpdate {
+                    buf: &buf,
+                    r0,
+                    live,
+                    p0,
+                    np,
+                    low_mask: 31,
+                };
+                let mut lanes = [EMPTY_LANES; TR];
+                lanes[1].v1 = [0.5; NB];
+                let mut cols = ColTops::new((p0 + TP) * NB);
+                cols.first_sq[p0 * NB] = 0.25;
+                let (mut lanes2, mut cols2) = (lanes, ColTops::new((p0 + TP) * NB));
+                cols2.first_sq[p0 * NB] = 0.25;
+                // SAFETY: AVX-512F detected above.
+                unsafe { tile_update_avx512(tile, &mut lanes, &mut cols) };
+                tile_update_steps::<Portable>(tile, &mut lanes2, &mut cols2);
+                for (l, m) in lanes.iter().zip(&lanes2) {
+                    assert_eq!((l.v1, l.v2), (m.v1, m.v2), "rows, tile {live} {np}");
+                }
+                assert_eq!(cols.first_sq, cols2.first_sq);
+                assert_eq!(cols.second_sq, cols2.second_sq);
+                assert_eq!(cols.index, cols2.index);
+            }
         }
     }
 }
