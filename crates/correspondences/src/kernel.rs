@@ -214,6 +214,48 @@ pub(crate) fn error_bound_sq(dim: usize, max_a_sq: f32, max_b_sq: f32) -> f64 {
         + underflow
 }
 
+/// [`crate::exact_distance_sq`] for this CPU: the AVX-512F copy when the CPU
+/// has it, else the portable one; both give the same bits.
+pub(crate) fn exact_distance_sq_fn() -> fn(&[f32], &[f32]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        return |a, b| {
+            // SAFETY: AVX-512F detected just above (the closure is only
+            // returned then).
+            unsafe { exact_distance_sq_avx512(a, b) }
+        };
+    }
+    crate::exact_distance_sq
+}
+
+/// [`crate::exact_distance_sq`] with the eight partial sums as the lanes of
+/// one f64 register (component `k` into lane `k mod 8`, squares not fused
+/// into the sums, the lanes combined in the same fixed order), so the bits
+/// are the same; the last, partial chunk is a masked load, and its zero
+/// lanes add `+0.0` to sums that are never `−0.0`, which changes nothing.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn exact_distance_sq_avx512(a: &[f32], b: &[f32]) -> f64 {
+    use std::arch::x86_64::*;
+    let n = a.len().min(b.len());
+    let mut acc = _mm512_setzero_pd();
+    for k0 in (0..n).step_by(8) {
+        let mask = ((1u32 << (n - k0).min(8)) - 1) as __mmask8;
+        // SAFETY: lanes below min(8, n − k0) read a[k0 ..] and b[k0 ..],
+        // inside both slices; the other lanes are masked off and not read.
+        unsafe {
+            let x = _mm512_cvtps_pd(_mm256_maskz_loadu_ps(mask, a.as_ptr().add(k0)));
+            let y = _mm512_cvtps_pd(_mm256_maskz_loadu_ps(mask, b.as_ptr().add(k0)));
+            let d = _mm512_sub_pd(x, y);
+            acc = _mm512_add_pd(acc, _mm512_mul_pd(d, d));
+        }
+    }
+    let mut p = [0.0f64; 8];
+    // SAFETY: eight f64 into an array of eight.
+    unsafe { _mm512_storeu_pd(p.as_mut_ptr(), acc) };
+    ((p[0] + p[4]) + (p[1] + p[5])) + ((p[2] + p[6]) + (p[3] + p[7]))
+}
+
 /// The approximate pass's results: every row's top three and every column's
 /// top two, and bounds on `|approx − exact|` of every value a row's top
 /// holds (`row_bound_sq`, keys included) and of a column's
@@ -1563,6 +1605,31 @@ mod tests {
                 assert_eq!(cols.first_sq, cols2.first_sq);
                 assert_eq!(cols.second_sq, cols2.second_sq);
                 assert_eq!(cols.index, cols2.index);
+            }
+        }
+    }
+
+    /// The AVX-512 exact distance gives the portable one's bits, for every
+    /// chunk remainder.
+    #[test]
+    fn exact_distance_copies_agree_bit_for_bit() {
+        let f = exact_distance_sq_fn();
+        let mut state = 5u64;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        };
+        for dim in [1, 5, 7, 8, 9, 16, 31, 32, 33, 64, 128] {
+            for scale in [1.0f32, 1e-20, 1e15] {
+                let a: Vec<f32> = (0..dim).map(|_| scale * next()).collect();
+                let b: Vec<f32> = (0..dim).map(|_| scale * next()).collect();
+                assert_eq!(
+                    f(&a, &b).to_bits(),
+                    exact_distance_sq(&a, &b).to_bits(),
+                    "dim {dim}"
+                );
             }
         }
     }

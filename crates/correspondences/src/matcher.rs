@@ -225,7 +225,14 @@ fn decide(
 
 /// Exact nearest and second-nearest of `x` among the rows of `set`, scanning
 /// in index order with a strict `<` (ties: lowest index).
-fn exact_nearest(x: &[f32], set: &[f32], dim: usize) -> Option<Nearest> {
+/// `exact_distance_sq` is a copy of [`exact_distance_sq`] (all give the same
+/// bits).
+fn exact_nearest(
+    x: &[f32],
+    set: &[f32],
+    dim: usize,
+    exact_distance_sq: fn(&[f32], &[f32]) -> f64,
+) -> Option<Nearest> {
     let mut best: Option<Nearest> = None;
     for (j, y) in set.chunks_exact(dim).enumerate() {
         let d = exact_distance_sq(x, y);
@@ -431,6 +438,8 @@ fn match_dense_with(
     }
     let approx = approximate(a, b, dim);
     let (rows, cols) = (&approx.rows, &approx.cols);
+    let exact_distance_sq = kernel::exact_distance_sq_fn();
+    let exact_nearest = |x, set, dim| exact_nearest(x, set, dim, exact_distance_sq);
     let ratio = f64::from(config.ratio);
     let exact_row = |i: usize, j: u32| {
         exact_distance_sq(
