@@ -288,7 +288,8 @@ fn vote_generic(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &mut 
 
 /// Adds each correspondence's shifted slab (see the module docs) to `acc`:
 /// row `R` goes to grid row `(R + A_i) mod N`, its entries `D..N` to columns
-/// `0..N − D` and its entries `0..D` to the rest.
+/// `0..N − D` and its entries `0..D` to the rest; for small N, whose slabs
+/// are stored rotated, one contiguous run.
 #[inline(always)]
 pub(crate) fn add_block_generic(
     n: usize,
@@ -296,6 +297,20 @@ pub(crate) fn add_block_generic(
     corr: &[BinnedCorrespondence],
     acc: &mut [u16],
 ) {
+    if slabs.stride == 2 * n * n * n {
+        // Pre-rotated slabs with doubled rows (N ≤ `table::SMALL_N`): the
+        // grid is one contiguous run of block D, from row (−A_i) mod N.
+        for c in corr {
+            let (a_i, d) = shifts(n, c);
+            let start = usize::from(c.z) * slabs.stride + (2 * d * n + (n - a_i) % n) * n;
+            let run = &slabs.costs[start..start + n * n];
+            // No overflow: a block sums at most 257 costs of at most 255.
+            for (a, &cost) in acc.iter_mut().zip(run) {
+                *a += u16::from(cost);
+            }
+        }
+        return;
+    }
     for c in corr {
         let (a_i, d) = shifts(n, c);
         let slab = slabs.slab(c.z);
@@ -526,8 +541,16 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
         if values.iter().all(|&v| v < negligible) {
             continue;
         }
+        // All terms first (this loop vectorises), then the skipped one out.
+        let mut t = [0f32; SUM_GROUP * SUM_LANES];
+        for (t, &v) in t.iter_mut().zip(values) {
+            *t = rest_term(v, shift, per_level);
+        }
+        if let Some(t) = skip.checked_sub(g * group).and_then(|i| t.get_mut(i)) {
+            *t = 0.0;
+        }
         for (l, lane) in lanes.iter_mut().enumerate() {
-            let t = |j: usize| term(g * group + j * SUM_LANES + l, values[j * SUM_LANES + l]);
+            let t = |j: usize| t[j * SUM_LANES + l];
             *lane += f64::from((t(0) + t(1)) + (t(2) + t(3)));
         }
     }
