@@ -214,13 +214,15 @@ pub(crate) fn error_bound_sq(dim: usize, max_a_sq: f32, max_b_sq: f32) -> f64 {
         + underflow
 }
 
-/// [`crate::exact_distance_sq`] for this CPU: the AVX-512F copy when the CPU
-/// has it, else the portable one; both give the same bits.
+/// [`crate::exact_distance_sq`] for this CPU: the AVX-512F/VL copy when the
+/// CPU has it, else the portable one; both give the same bits.
 pub(crate) fn exact_distance_sq_fn() -> fn(&[f32], &[f32]) -> f64 {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    if std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+    {
         return |a, b| {
-            // SAFETY: AVX-512F detected just above (the closure is only
+            // SAFETY: AVX-512F/VL detected just above (the closure is only
             // returned then).
             unsafe { exact_distance_sq_avx512(a, b) }
         };
@@ -234,7 +236,7 @@ pub(crate) fn exact_distance_sq_fn() -> fn(&[f32], &[f32]) -> f64 {
 /// are the same; the last, partial chunk is a masked load, and its zero
 /// lanes add `+0.0` to sums that are never `−0.0`, which changes nothing.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,avx512vl")]
 fn exact_distance_sq_avx512(a: &[f32], b: &[f32]) -> f64 {
     use std::arch::x86_64::*;
     let n = a.len().min(b.len());
