@@ -2,9 +2,14 @@
 //! shape), one thread: `match/surf32_500x500` (the size) and
 //! `match/surf32_150x150` (the mean keypoint count of the real images is about
 //! 130) for the fast matcher, `match/surf32_500x500_naive` for the exact
-//! reference, for the ratio.
+//! reference, for the ratio; `…_prepared` for [`match_prepared`] on sets
+//! prepared once outside the loop (as when one image is matched against
+//! many).
 
-use correspondences::{DescriptorSet, MatchConfig, match_descriptors, match_descriptors_naive};
+use correspondences::{
+    DescriptorSet, MatchConfig, PreparedDescriptors, match_descriptors, match_descriptors_naive,
+    match_prepared,
+};
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
@@ -43,6 +48,10 @@ fn bench(c: &mut Criterion) {
         let sb = DescriptorSet::new(&b, 32, None).expect("valid set");
         group.bench_function(format!("surf32_{rows}x{rows}"), |bench| {
             bench.iter(|| match_descriptors(&sa, &sb, &config).expect("valid"))
+        });
+        let (pa, pb) = (PreparedDescriptors::new(&sa), PreparedDescriptors::new(&sb));
+        group.bench_function(format!("surf32_{rows}x{rows}_prepared"), |bench| {
+            bench.iter(|| match_prepared(&pa, &pb, &config).expect("valid"))
         });
     }
     let (a, b) = descriptors(500, 32);

@@ -271,6 +271,7 @@ pub(crate) struct Approx {
 
 /// A whole approximate pass over two non-empty row-major sets, `b` of at
 /// most 2²⁰ panels.
+#[cfg(test)]
 pub(crate) type Approximate = fn(&[f32], &[f32], usize) -> Approx;
 
 /// The approximate pass for this CPU: the int8 one where it applies (see
@@ -280,6 +281,56 @@ pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Approx {
     if let Some(approx) = vnni::approximate(a, b, dim) {
         return approx;
     }
+    approximate_f32(a, b, dim, approx_pass)
+}
+
+/// One set prepared for the int8 pass where it applies (see
+/// `crate::PreparedDescriptors`).
+pub(crate) struct PreparedSet {
+    #[cfg(target_arch = "x86_64")]
+    int8: Option<vnni::Prepared>,
+}
+
+impl PreparedSet {
+    /// Quantises and packs `data` (`dim` values a row) when this CPU runs
+    /// the int8 pass and the values are in its range.
+    pub(crate) fn new(data: &[f32], dim: usize) -> Self {
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = (data, dim);
+        Self {
+            #[cfg(target_arch = "x86_64")]
+            int8: vnni::Prepared::new(data, dim),
+        }
+    }
+
+    /// Whether the int8 pass will run on this set.
+    pub(crate) fn is_int8(&self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            self.int8.is_some()
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
+        }
+    }
+}
+
+/// [`approximate`] on sets prepared from `a` and `b`: the int8 pass on the
+/// prepared packing when both have one, else the best f32 kernel.
+pub(crate) fn approximate_prepared(
+    (a, pa): (&[f32], &PreparedSet),
+    (b, pb): (&[f32], &PreparedSet),
+    dim: usize,
+) -> Approx {
+    #[cfg(target_arch = "x86_64")]
+    if let (Some(x), Some(y)) = (&pa.int8, &pb.int8)
+        && let Some(approx) = vnni::approximate_prepared(x, y, dim)
+    {
+        return approx;
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (pa, pb);
     approximate_f32(a, b, dim, approx_pass)
 }
 

@@ -42,8 +42,8 @@ mod pairs;
 mod store;
 
 pub use matcher::{
-    DescriptorSet, Match, MatchConfig, exact_distance_sq, match_descriptors,
-    match_descriptors_naive,
+    DescriptorSet, Match, MatchConfig, PreparedDescriptors, exact_distance_sq, match_descriptors,
+    match_descriptors_naive, match_prepared,
 };
 pub use pairs::{all_pairs, every_kth, pair_count, sample_pairs};
 pub use store::{

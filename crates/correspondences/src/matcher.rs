@@ -371,21 +371,105 @@ pub fn match_descriptors(
         b.laplacian_positive,
     ) {
         (true, Some(sa), Some(sb)) => {
-            let mut out = Vec::new();
-            for sign in [false, true] {
+            let parts = [false, true].map(|sign| {
                 let (ia, da) = subset(a, sa, sign);
                 let (ib, db) = subset(b, sb, sign);
                 let part = match_dense(&da, &db, a.dim, config);
-                out.extend(part.into_iter().map(|m| Match {
-                    i: ia[m.i as usize],
-                    j: ib[m.j as usize],
-                    distance: m.distance,
-                }));
-            }
-            out.sort_by_key(|m| m.i);
-            Ok(out)
+                (part, ia, ib)
+            });
+            Ok(merge_signs(parts))
         }
         _ => Ok(match_dense(a.data, b.data, a.dim, config)),
+    }
+}
+
+/// The matches of the two Laplacian signs' subsets (each with the original
+/// row indices of both subsets) in original indices, sorted by `i`.
+fn merge_signs(parts: [(Vec<Match>, Vec<u32>, Vec<u32>); 2]) -> Vec<Match> {
+    let mut out = Vec::new();
+    for (part, ia, ib) in parts {
+        out.extend(part.into_iter().map(|m| Match {
+            i: ia[m.i as usize],
+            j: ib[m.j as usize],
+            distance: m.distance,
+        }));
+    }
+    out.sort_by_key(|m| m.i);
+    out
+}
+
+/// A descriptor set prepared once for matching against many others with
+/// [`match_prepared`]: quantised and packed for the int8 pass (when the CPU
+/// runs it), as a whole and, when the set has Laplacian signs, per sign for
+/// `laplacian_gating`. Matching a pair of prepared sets skips the
+/// quantisation, about a sixth of [`match_descriptors`]'s time on 500 × 500
+/// `surf32` rows and a quarter on 150 × 150 (benchmark `match/…_prepared`).
+/// Holds about 2 · rows · dim bytes of codes per packing, plus a copy of the
+/// rows of each sign.
+pub struct PreparedDescriptors<'a> {
+    set: DescriptorSet<'a>,
+    whole: kernel::PreparedSet,
+    /// Rows of negative, then positive Laplacian sign.
+    by_sign: Option<[SignPart; 2]>,
+}
+
+/// The rows of one Laplacian sign: original indices, values, packing.
+type SignPart = (Vec<u32>, Vec<f32>, kernel::PreparedSet);
+
+impl<'a> PreparedDescriptors<'a> {
+    /// Prepares `set`.
+    pub fn new(set: &DescriptorSet<'a>) -> Self {
+        let by_sign = set.laplacian_positive.map(|signs| {
+            [false, true].map(|sign| {
+                let (idx, data) = subset(set, signs, sign);
+                let packed = kernel::PreparedSet::new(&data, set.dim);
+                (idx, data, packed)
+            })
+        });
+        Self {
+            set: *set,
+            whole: kernel::PreparedSet::new(set.data, set.dim),
+            by_sign,
+        }
+    }
+
+    /// The prepared set.
+    pub fn set(&self) -> &DescriptorSet<'a> {
+        &self.set
+    }
+
+    /// Whether matches of this set take the int8 pass (this CPU has AVX-512
+    /// VNNI and the values are in range); otherwise they take the f32
+    /// kernels, with the same results.
+    pub fn is_int8(&self) -> bool {
+        self.whole.is_int8()
+    }
+}
+
+/// [`match_descriptors`] on prepared sets: the same result, without
+/// quantising either set again.
+pub fn match_prepared(
+    a: &PreparedDescriptors,
+    b: &PreparedDescriptors,
+    config: &MatchConfig,
+) -> Result<Vec<Match>, CorrespondenceError> {
+    check_pair(&a.set, &b.set, config)?;
+    let dim = a.set.dim;
+    let dense = |(da, pa): (&[f32], &kernel::PreparedSet),
+                 (db, pb): (&[f32], &kernel::PreparedSet)| {
+        match_dense_with(da, db, dim, config, |x, y, d| {
+            kernel::approximate_prepared((x, pa), (y, pb), d)
+        })
+    };
+    match (config.laplacian_gating, &a.by_sign, &b.by_sign) {
+        (true, Some(sa), Some(sb)) => {
+            let parts = [0, 1].map(|s| {
+                let ((ia, da, pa), (ib, db, pb)) = (&sa[s], &sb[s]);
+                (dense((da, pa), (db, pb)), ia.clone(), ib.clone())
+            });
+            Ok(merge_signs(parts))
+        }
+        _ => Ok(dense((a.set.data, &a.whole), (b.set.data, &b.whole))),
     }
 }
 
@@ -423,7 +507,7 @@ fn match_dense_with(
     b: &[f32],
     dim: usize,
     config: &MatchConfig,
-    approximate: kernel::Approximate,
+    approximate: impl FnOnce(&[f32], &[f32], usize) -> kernel::Approx,
 ) -> Vec<Match> {
     let (rows_a, rows_b) = (a.len() / dim, b.len() / dim);
     if rows_a == 0 || rows_b == 0 {
@@ -686,5 +770,66 @@ mod tests {
             }
         }
         assert!(matched > 0);
+    }
+
+    /// Prepared sets match exactly like the plain ones (and so like the
+    /// naive reference), with and without Laplacian gating, on related and
+    /// stress sets; preparing takes the int8 pass where the CPU has it.
+    #[test]
+    fn prepared_sets_match_like_the_plain_ones() {
+        let mut cases: Vec<(usize, Vec<f32>, Vec<f32>)> =
+            [(32, 150, 140), (64, 40, 70), (7, 50, 61)]
+                .iter()
+                .enumerate()
+                .map(|(k, &(dim, ra, rb))| {
+                    let (a, b) = related(70 + k as u64, ra, rb, dim, k != 2);
+                    (dim, a, b)
+                })
+                .collect();
+        cases.extend(
+            kernel::quantisation_stress()
+                .into_iter()
+                .map(|(_, dim, a, b)| (dim, a, b)),
+        );
+        let configs = [
+            MatchConfig::default(),
+            MatchConfig {
+                laplacian_gating: true,
+                ..MatchConfig::default()
+            },
+            MatchConfig {
+                mutual_check: false,
+                ratio: 0.9,
+                ..MatchConfig::default()
+            },
+        ];
+        let mut matched = 0;
+        for (dim, a, b) in &cases {
+            let signs = |n: usize| (0..n).map(|i| i % 3 != 0).collect::<Vec<bool>>();
+            let (la, lb) = (signs(a.len() / dim), signs(b.len() / dim));
+            let sa = DescriptorSet::new(a, *dim, Some(&la)).expect("valid");
+            let sb = DescriptorSet::new(b, *dim, Some(&lb)).expect("valid");
+            let (pa, pb) = (PreparedDescriptors::new(&sa), PreparedDescriptors::new(&sb));
+            for config in &configs {
+                let naive = match_descriptors_naive(&sa, &sb, config).expect("valid");
+                let prepared = match_prepared(&pa, &pb, config).expect("valid");
+                assert_eq!(prepared, naive, "dim {dim} {config:?}");
+                matched += prepared.len();
+            }
+        }
+        assert!(matched > 0);
+        let (a, _) = related(80, 20, 0, 32, true);
+        let sa = DescriptorSet::new(&a, 32, None).expect("valid");
+        assert_eq!(
+            PreparedDescriptors::new(&sa).is_int8(),
+            kernel::approximations()
+                .iter()
+                .any(|(name, _)| *name == "vnni")
+        );
+        // Different dimensions are an error, as for match_descriptors.
+        let c = [0.5f32; 7];
+        let sc = DescriptorSet::new(&c, 7, None).expect("valid");
+        let (pa, pc) = (PreparedDescriptors::new(&sa), PreparedDescriptors::new(&sc));
+        assert!(match_prepared(&pa, &pc, &MatchConfig::default()).is_err());
     }
 }

@@ -57,6 +57,7 @@ const TINY: f64 = 1.401298464324817e-45;
 /// dimensions holds the codes of the panel's 16 rows, the layout `vpdpbusd`
 /// reads for `b` (and, four bytes at a time, for `a`). Per-row values are
 /// padded to whole panels.
+#[derive(Clone)]
 pub(crate) struct Panels {
     /// The codes, zero past `dim` and past the rows; as `code + 128` (the
     /// unsigned side) when built with `unsigned`.
@@ -408,7 +409,48 @@ pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Option<Approx> {
 
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
 fn approximate_vnni(a: &[f32], b: &[f32], dim: usize) -> Option<Approx> {
-    let (pa, pb) = (Panels::new(a, dim, true), Panels::new(b, dim, false));
+    approximate_panels(&Panels::new(a, dim, true), &Panels::new(b, dim, false), dim)
+}
+
+/// One set quantised once for either side of the int8 pass (for matching
+/// one image against many, see `crate::PreparedDescriptors`): the codes as
+/// they are and offset by 128.
+pub(crate) struct Prepared {
+    unsigned: Panels,
+    signed: Panels,
+}
+
+impl Prepared {
+    /// `None` where [`approximate`] would decline: no VNNI, `dim >
+    /// MAX_DIM`, no rows, or a squared norm above 2¹⁰⁰.
+    pub(crate) fn new(data: &[f32], dim: usize) -> Option<Self> {
+        if !available() || dim > MAX_DIM || data.is_empty() {
+            return None;
+        }
+        // SAFETY: AVX-512F/BW/VL detected just above.
+        let signed = unsafe { Panels::new(data, dim, false) };
+        if signed.max_deq * signed.max_deq > MAX_NORM_SQ {
+            return None;
+        }
+        let mut unsigned = signed.clone();
+        unsigned.data.iter_mut().for_each(|x| *x ^= 0x80);
+        Some(Self { unsigned, signed })
+    }
+}
+
+/// [`approximate`] on prepared sets (both of `dim` values a row; `None`
+/// beyond 2²⁰ panels of `b`).
+pub(crate) fn approximate_prepared(a: &Prepared, b: &Prepared, dim: usize) -> Option<Approx> {
+    key_mask(b.signed.panels)?;
+    // SAFETY: `Prepared` values exist only where AVX-512F/BW/VL/VNNI were
+    // detected (`Prepared::new`).
+    unsafe { approximate_panels(&a.unsigned, &b.signed, dim) }
+}
+
+/// The int8 pass on `pa` (built `unsigned`) and `pb` (signed), with the
+/// bounds; `None` when a squared norm exceeds 2¹⁰⁰.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
+fn approximate_panels(pa: &Panels, pb: &Panels, dim: usize) -> Option<Approx> {
     let (max_deq_a, max_err_a) = (pa.max_deq, pa.max_err);
     let (max_b, max_deq_b, max_err_b) = (pb.max_norm, pb.max_deq, pb.max_err);
     // |x̃| ≥ |x| is possible, so the rounding terms take the larger.
@@ -418,7 +460,7 @@ fn approximate_vnni(a: &[f32], b: &[f32], dim: usize) -> Option<Approx> {
     }
     let mut rows = vec![EMPTY_ROW; pa.rows];
     let mut cols = ColTops::new(pb.rows);
-    pass_core::<_, Avx512>(&mut QuantTiles { a: &pa, b: &pb }, &mut rows, &mut cols);
+    pass_core::<_, Avx512>(&mut QuantTiles { a: pa, b: pb }, &mut rows, &mut cols);
     // Rounding: in f32 terms, plus an absolute 2⁻¹⁴⁰ for subnormal results.
     let rounding = |x_sq: f64, y_sq: f64| {
         error_bound_sq(dim, x_sq as f32, y_sq as f32) + 7.174648137343064e-43
@@ -435,7 +477,7 @@ fn approximate_vnni(a: &[f32], b: &[f32], dim: usize) -> Option<Approx> {
             2.0 * (max_err_a * pb.norm[j] + max_deq_a * pb.err[j]) + rounding(big_a, deq * deq)
         })
         .collect();
-    let low_mask = key_mask(pb.panels).expect("checked by approximate");
+    let low_mask = key_mask(pb.panels).expect("checked by the callers");
     let worst = row_bound.iter().copied().fold(0.0, f64::max);
     let key = key_error_sq(low_mask, big_a as f32, big_b as f32, worst);
     Some(Approx {
