@@ -317,7 +317,7 @@ fn exp_non_positive_is_accurate() {
         let expected = f64::from(x).exp();
         let got = f64::from(crate::vote::exp_non_positive(x));
         assert!(
-            ((got - expected) / expected).abs() < 3e-7,
+            ((got - expected) / expected).abs() < 1.5e-7,
             "exp({x}) = {got}, expected {expected}"
         );
     }

@@ -6,8 +6,8 @@ use std::arch::x86_64::{
     __m512, __m512i, _mm512_add_epi16, _mm512_add_pd, _mm512_add_ps, _mm512_castps_si512,
     _mm512_castps512_ps256, _mm512_castsi512_ps, _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask,
     _mm512_cmplt_ps_mask, _mm512_cvtepi32_ps, _mm512_cvtps_pd, _mm512_extractf32x8_ps,
-    _mm512_loadu_si512, _mm512_maskz_mov_ps, _mm512_max_epi32, _mm512_max_ps, _mm512_min_epi32,
-    _mm512_mul_ps, _mm512_permutex2var_epi64, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_pd,
+    _mm512_loadu_si512, _mm512_maskz_mov_ps, _mm512_max_epi32, _mm512_min_epi32, _mm512_mul_ps,
+    _mm512_permutex2var_epi64, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_pd,
     _mm512_setzero_si512, _mm512_slli_epi32, _mm512_storeu_pd, _mm512_storeu_si512,
     _mm512_sub_epi32, _mm512_sub_ps,
 };
@@ -354,18 +354,17 @@ fn exp16<const K: usize>(x: [__m512; K]) -> [__m512; K] {
     use exp_constants::*;
     let flush = _mm512_set1_ps(FLUSH);
     let round = _mm512_set1_ps(ROUND);
-    let clamped = x.map(|x| _mm512_max_ps(x, flush));
-    let rounded = clamped.map(|c| _mm512_add_ps(_mm512_mul_ps(c, _mm512_set1_ps(LOG2_E)), round));
+    let rounded = x.map(|x| _mm512_add_ps(_mm512_mul_ps(x, _mm512_set1_ps(LOG2_E)), round));
     let mut r = [_mm512_set1_ps(0.0); K];
     for j in 0..K {
         let k = _mm512_sub_ps(rounded[j], round);
         r[j] = _mm512_sub_ps(
-            _mm512_sub_ps(clamped[j], _mm512_mul_ps(k, _mm512_set1_ps(LN2_HI))),
+            _mm512_sub_ps(x[j], _mm512_mul_ps(k, _mm512_set1_ps(LN2_HI))),
             _mm512_mul_ps(k, _mm512_set1_ps(LN2_LO)),
         );
     }
-    let mut p = [_mm512_set1_ps(TAYLOR[0]); K];
-    for &c in &TAYLOR[1..] {
+    let mut p = [_mm512_set1_ps(POLYNOMIAL[0]); K];
+    for &c in &POLYNOMIAL[1..] {
         for j in 0..K {
             p[j] = _mm512_add_ps(_mm512_mul_ps(p[j], r[j]), _mm512_set1_ps(c));
         }
@@ -447,4 +446,59 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
         }
     }
     total
+}
+
+#[cfg(test)]
+mod tests {
+    use std::arch::x86_64::{_mm512_loadu_ps, _mm512_storeu_ps};
+
+    use super::*;
+    use crate::vote::exp_non_positive;
+
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+    fn exp_lanes(x: &[f32; 32]) -> [f32; 32] {
+        // SAFETY: `x` holds 32 readable f32, 16 per load.
+        let v = unsafe {
+            [
+                _mm512_loadu_ps(x.as_ptr()),
+                _mm512_loadu_ps(x.as_ptr().add(16)),
+            ]
+        };
+        let mut out = [0f32; 32];
+        for (j, e) in exp16(v).into_iter().enumerate() {
+            // SAFETY: `out` holds 32 writable f32, 16 per store.
+            unsafe { _mm512_storeu_ps(out.as_mut_ptr().add(16 * j), e) }
+        }
+        out
+    }
+
+    #[test]
+    fn exp16_is_exp_non_positive_bit_for_bit() {
+        if !detected() {
+            eprintln!("no AVX-512 on this CPU: nothing to check");
+            return;
+        }
+        let special = [
+            0.0,
+            -0.0,
+            -87.0,
+            -87.000_01,
+            -88.0,
+            -1e30,
+            f32::NEG_INFINITY,
+        ];
+        let values: Vec<f32> = (0..200_000)
+            .map(|i| -(i as f32) * 4.4e-4)
+            .chain(special)
+            .collect();
+        for chunk in values.chunks(32) {
+            let mut x = [0f32; 32];
+            x[..chunk.len()].copy_from_slice(chunk);
+            // SAFETY: the features were detected above.
+            let got = unsafe { exp_lanes(&x) };
+            for (&x, &got) in x.iter().zip(&got) {
+                assert_eq!(got.to_bits(), exp_non_positive(x).to_bits(), "exp({x})");
+            }
+        }
+    }
 }
