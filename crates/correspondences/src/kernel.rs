@@ -262,21 +262,45 @@ fn exact_distance_sq_avx512(a: &[f32], b: &[f32]) -> f64 {
 /// top two, and bounds on `|approx − exact|` of every value a row's top
 /// holds (`row_bound_sq`, keys included) and of a column's
 /// (`col_bound_sq`).
-pub(crate) struct Approx {
+pub(crate) struct Approx<'p> {
     pub(crate) rows: Vec<RowTop>,
     pub(crate) cols: ColTops,
     pub(crate) row_bound_sq: Vec<f64>,
     pub(crate) col_bound_sq: Vec<f64>,
+    /// The int8 packings, to recompute one row's values (see
+    /// [`Approx::row_candidates`]).
+    #[cfg(target_arch = "x86_64")]
+    scan: Option<vnni::RowScan<'p>>,
+    #[cfg(not(target_arch = "x86_64"))]
+    scan: std::marker::PhantomData<&'p ()>,
+}
+
+impl Approx<'_> {
+    /// The columns whose approximate squared distance to row `i` (the same
+    /// values the pass compared, without keys) is at most `limit`, in
+    /// increasing order; `None` for the f32 passes, whose bound is small
+    /// enough that the matcher rarely needs a row again.
+    pub(crate) fn row_candidates(&self, i: usize, limit: f64) -> Option<Vec<u32>> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            self.scan.as_ref().map(|s| s.candidates(i, limit))
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = (i, limit);
+            None
+        }
+    }
 }
 
 /// A whole approximate pass over two non-empty row-major sets, `b` of at
 /// most 2²⁰ panels.
 #[cfg(test)]
-pub(crate) type Approximate = fn(&[f32], &[f32], usize) -> Approx;
+pub(crate) type Approximate = fn(&[f32], &[f32], usize) -> Approx<'static>;
 
 /// The approximate pass for this CPU: the int8 one where it applies (see
 /// [`vnni`]), else the best f32 kernel.
-pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Approx {
+pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Approx<'static> {
     #[cfg(target_arch = "x86_64")]
     if let Some(approx) = vnni::approximate(a, b, dim) {
         return approx;
@@ -318,11 +342,11 @@ impl PreparedSet {
 
 /// [`approximate`] on sets prepared from `a` and `b`: the int8 pass on the
 /// prepared packing when both have one, else the best f32 kernel.
-pub(crate) fn approximate_prepared(
-    (a, pa): (&[f32], &PreparedSet),
-    (b, pb): (&[f32], &PreparedSet),
+pub(crate) fn approximate_prepared<'p>(
+    (a, pa): (&[f32], &'p PreparedSet),
+    (b, pb): (&[f32], &'p PreparedSet),
     dim: usize,
-) -> Approx {
+) -> Approx<'p> {
     #[cfg(target_arch = "x86_64")]
     if let (Some(x), Some(y)) = (&pa.int8, &pb.int8)
         && let Some(approx) = vnni::approximate_prepared(x, y, dim)
@@ -335,7 +359,7 @@ pub(crate) fn approximate_prepared(
 }
 
 /// The f32 pass with a given kernel copy, with one bound for every value.
-pub(crate) fn approximate_f32(a: &[f32], b: &[f32], dim: usize, pass: Pass) -> Approx {
+pub(crate) fn approximate_f32(a: &[f32], b: &[f32], dim: usize, pass: Pass) -> Approx<'static> {
     let (rows_a, rows_b) = (a.len() / dim, b.len() / dim);
     let (na, packed) = prepare(a, b, dim);
     let mut rows = vec![EMPTY_ROW; rows_a];
@@ -351,6 +375,10 @@ pub(crate) fn approximate_f32(a: &[f32], b: &[f32], dim: usize, pass: Pass) -> A
         cols,
         row_bound_sq: vec![row_bound; rows_a],
         col_bound_sq: vec![bound; rows_b],
+        #[cfg(target_arch = "x86_64")]
+        scan: None,
+        #[cfg(not(target_arch = "x86_64"))]
+        scan: std::marker::PhantomData,
     }
 }
 

@@ -227,14 +227,13 @@ fn decide(
 /// in index order with a strict `<` (ties: lowest index).
 /// `exact_distance_sq` is a copy of [`exact_distance_sq`] (all give the same
 /// bits).
-fn exact_nearest(
+fn exact_nearest<'s>(
     x: &[f32],
-    set: &[f32],
-    dim: usize,
+    rows: impl Iterator<Item = (usize, &'s [f32])>,
     exact_distance_sq: fn(&[f32], &[f32]) -> f64,
 ) -> Option<Nearest> {
     let mut best: Option<Nearest> = None;
-    for (j, y) in set.chunks_exact(dim).enumerate() {
+    for (j, y) in rows {
         let d = exact_distance_sq(x, y);
         best = Some(match best {
             None => Nearest {
@@ -502,12 +501,12 @@ fn match_dense(a: &[f32], b: &[f32], dim: usize, config: &MatchConfig) -> Vec<Ma
 /// Only undecided rows need exact distances: of the top two columns when the
 /// bound on the third value is more than `2e` behind the second (the top two are then
 /// certainly the nearest two), else of the whole row.
-fn match_dense_with(
+fn match_dense_with<'p>(
     a: &[f32],
     b: &[f32],
     dim: usize,
     config: &MatchConfig,
-    approximate: impl FnOnce(&[f32], &[f32], usize) -> kernel::Approx,
+    approximate: impl FnOnce(&[f32], &[f32], usize) -> kernel::Approx<'p>,
 ) -> Vec<Match> {
     let (rows_a, rows_b) = (a.len() / dim, b.len() / dim);
     if rows_a == 0 || rows_b == 0 {
@@ -523,7 +522,8 @@ fn match_dense_with(
     let approx = approximate(a, b, dim);
     let (rows, cols) = (&approx.rows, &approx.cols);
     let exact_distance_sq = kernel::exact_distance_sq_fn();
-    let exact_nearest = |x, set, dim| exact_nearest(x, set, dim, exact_distance_sq);
+    let nearest_of_all =
+        |x, set: &[f32]| exact_nearest(x, set.chunks_exact(dim).enumerate(), exact_distance_sq);
     let ratio = f64::from(config.ratio);
     let exact_row = |i: usize, j: u32| {
         exact_distance_sq(
@@ -557,7 +557,20 @@ fn match_dense_with(
         // other column is more than twice the bound behind the second.
         let certain = rows_b == 2 || v3 > v2 + 2.0 * slack;
         let (true, [Some(j1), Some(j2)]) = (certain, top.index) else {
-            let n = exact_nearest(x, b, dim)?;
+            // Only columns whose approximate value is within twice the bound
+            // of the second can be one of the exact nearest two (both are
+            // at most v2 + e exactly): recompute the row's values where the
+            // pass can, and re-check those columns only.
+            let n = match approx.row_candidates(i, v2 + 2.0 * slack) {
+                Some(cols) => {
+                    let rows = cols.iter().map(|&j| {
+                        let j = j as usize;
+                        (j, &b[j * dim..(j + 1) * dim])
+                    });
+                    exact_nearest(x, rows, exact_distance_sq)
+                }
+                None => nearest_of_all(x, b),
+            }?;
             return passes_ratio(n.dist_sq, n.second_sq, ratio).then_some((n.index, n.dist_sq));
         };
         let (d1, d2) = (exact_row(i, j1), exact_row(i, j2));
@@ -578,7 +591,7 @@ fn match_dense_with(
         if certain {
             Some(cols.index[j])
         } else {
-            exact_nearest(y, a, dim).map(|n| n.index)
+            nearest_of_all(y, a).map(|n| n.index)
         }
     };
     decide(rows_a, rows_b, config, ratio_choice, col_best)

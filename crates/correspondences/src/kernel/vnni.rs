@@ -31,6 +31,8 @@
 //! squared norm is at most 2¹⁰⁰ (so no f32 operation can overflow); otherwise
 //! the f32 kernels run.
 
+use std::borrow::Cow;
+
 use super::{
     Approx, Avx512, ColTops, EMPTY_ROW, NB, TR, TileBuf, Tiles, error_bound_sq, key_error_sq,
     key_mask, pass_core,
@@ -85,6 +87,13 @@ pub(crate) struct Panels {
 }
 
 impl Panels {
+    /// Row `i`'s codes: four bytes at lane `i mod 16` of each of its panel's
+    /// group vectors, 64 bytes apart.
+    fn row_codes(&self, i: usize) -> &[u8] {
+        let at = (i / NB) * self.groups * NB * GROUP + (i % NB) * GROUP;
+        &self.data[at..at + (self.groups - 1) * NB * GROUP + GROUP]
+    }
+
     /// Quantises and packs the `rows × dim` values of `data`, 16 rows at a
     /// time: each dimension of the 16 rows is one (masked) gather, so every
     /// per-row quantity is a lane and needs no horizontal sum.
@@ -276,13 +285,7 @@ impl Tiles for QuantTiles<'_> {
     fn fill(&mut self, r0: usize, live: usize, p0: usize, np: usize, buf: &mut TileBuf) {
         let (a, b) = (self.a, self.b);
         let panel_len = a.groups * NB * GROUP;
-        // Row `i`'s codes: four bytes at lane i mod 16 of each of its
-        // panel's group vectors.
-        let row_len = (a.groups - 1) * NB * GROUP + GROUP;
-        let row_codes = |i: usize| {
-            let at = (i / NB) * panel_len + (i % NB) * GROUP;
-            &a.data[at..at + row_len]
-        };
+        let row_codes = |i| a.row_codes(i);
         for m0 in (0..live).step_by(MR) {
             // MR divides NB and TR: the MR rows lie in one panel of `a`
             // (padded to whole panels).
@@ -399,7 +402,7 @@ pub(crate) fn available() -> bool {
 /// values a row), with its per-row and per-column bounds; `None` when the CPU
 /// lacks AVX-512F/BW/VL/VNNI, `dim > MAX_DIM`, a squared norm exceeds 2¹⁰⁰, or `b` has more
 /// than 2²⁰ panels: the caller then runs the f32 kernel.
-pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Option<Approx> {
+pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Option<Approx<'static>> {
     if !available() || dim > MAX_DIM || key_mask((b.len() / dim).div_ceil(NB)).is_none() {
         return None;
     }
@@ -408,8 +411,12 @@ pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Option<Approx> {
 }
 
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
-fn approximate_vnni(a: &[f32], b: &[f32], dim: usize) -> Option<Approx> {
-    approximate_panels(&Panels::new(a, dim, true), &Panels::new(b, dim, false), dim)
+fn approximate_vnni(a: &[f32], b: &[f32], dim: usize) -> Option<Approx<'static>> {
+    approximate_panels(
+        Cow::Owned(Panels::new(a, dim, true)),
+        Cow::Owned(Panels::new(b, dim, false)),
+        dim,
+    )
 }
 
 /// One set quantised once for either side of the int8 pass (for matching
@@ -440,17 +447,75 @@ impl Prepared {
 
 /// [`approximate`] on prepared sets (both of `dim` values a row; `None`
 /// beyond 2²⁰ panels of `b`).
-pub(crate) fn approximate_prepared(a: &Prepared, b: &Prepared, dim: usize) -> Option<Approx> {
+pub(crate) fn approximate_prepared<'p>(
+    a: &'p Prepared,
+    b: &'p Prepared,
+    dim: usize,
+) -> Option<Approx<'p>> {
     key_mask(b.signed.panels)?;
     // SAFETY: `Prepared` values exist only where AVX-512F/BW/VL/VNNI were
     // detected (`Prepared::new`).
-    unsafe { approximate_panels(&a.unsigned, &b.signed, dim) }
+    unsafe { approximate_panels(Cow::Borrowed(&a.unsigned), Cow::Borrowed(&b.signed), dim) }
+}
+
+/// The packings a pass ran on, kept for [`RowScan::candidates`].
+pub(crate) struct RowScan<'p> {
+    a: Cow<'p, Panels>,
+    b: Cow<'p, Panels>,
+}
+
+impl RowScan<'_> {
+    /// The columns whose approximate squared distance to row `i` (as the
+    /// pass computed it) is at most `limit`, in increasing order.
+    pub(crate) fn candidates(&self, i: usize, limit: f64) -> Vec<u32> {
+        // SAFETY: a `RowScan` is only built from packings made after
+        // AVX-512F/BW/VL/VNNI were detected.
+        unsafe { candidates_vnni(&self.a, &self.b, i, limit) }
+    }
+}
+
+/// [`RowScan::candidates`]: row `i` against every panel of `b`, one
+/// single-row micro-tile each.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
+fn candidates_vnni(a: &Panels, b: &Panels, i: usize, limit: f64) -> Vec<u32> {
+    let panel_len = b.groups * NB * GROUP;
+    let mut buf: TileBuf = [[f32::INFINITY; super::TC]; TR];
+    let mut out = Vec::new();
+    for p in 0..b.panels {
+        let cols = p * NB..(p + 1) * NB;
+        let args = (
+            &b.data[p * panel_len..(p + 1) * panel_len],
+            &b.init[cols.clone()],
+            &b.scale[cols.clone()],
+            &b.norm_sq[cols],
+        );
+        dots_vnni::<1, 1>(
+            &[a.row_codes(i)],
+            &[a.step[i]],
+            &[a.norm_sq[i]],
+            args,
+            &mut buf,
+            0,
+            0,
+        );
+        for (c, &d) in buf[0][..NB].iter().enumerate() {
+            if f64::from(d) <= limit {
+                out.push((p * NB + c) as u32);
+            }
+        }
+    }
+    out
 }
 
 /// The int8 pass on `pa` (built `unsigned`) and `pb` (signed), with the
 /// bounds; `None` when a squared norm exceeds 2¹⁰⁰.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
-fn approximate_panels(pa: &Panels, pb: &Panels, dim: usize) -> Option<Approx> {
+fn approximate_panels<'p>(
+    a_pack: Cow<'p, Panels>,
+    b_pack: Cow<'p, Panels>,
+    dim: usize,
+) -> Option<Approx<'p>> {
+    let (pa, pb) = (a_pack.as_ref(), b_pack.as_ref());
     let (max_deq_a, max_err_a) = (pa.max_deq, pa.max_err);
     let (max_b, max_deq_b, max_err_b) = (pb.max_norm, pb.max_deq, pb.max_err);
     // |x̃| ≥ |x| is possible, so the rounding terms take the larger.
@@ -485,6 +550,10 @@ fn approximate_panels(pa: &Panels, pb: &Panels, dim: usize) -> Option<Approx> {
         col_bound_sq: col_bound,
         rows,
         cols,
+        scan: Some(RowScan {
+            a: a_pack,
+            b: b_pack,
+        }),
     })
 }
 
@@ -560,6 +629,34 @@ mod tests {
                 }
                 for j in b.len() / dim..pb.panels * NB {
                     assert_eq!(tiles[i][j], f32::INFINITY, "{name} padding");
+                }
+            }
+        }
+    }
+
+    /// A row scan finds exactly the columns whose tile value is at most the
+    /// limit (the same values, recomputed one row at a time).
+    #[test]
+    fn row_scan_recomputes_the_tile_values() {
+        if !available() {
+            return;
+        }
+        for (name, dim, a, b) in adversarial() {
+            // SAFETY: AVX-512F/BW/VL/VNNI detected above.
+            let (pa, pb) = unsafe { (Panels::new(&a, dim, true), Panels::new(&b, dim, false)) };
+            let tiles = all_tiles(&pa, &pb);
+            let scan = RowScan {
+                a: Cow::Borrowed(&pa),
+                b: Cow::Borrowed(&pb),
+            };
+            for (i, row) in tiles.iter().enumerate() {
+                let mut sorted: Vec<f32> = row.clone();
+                sorted.sort_by(f32::total_cmp);
+                for limit in [sorted[0], sorted[sorted.len() / 2], f32::MAX] {
+                    let want: Vec<u32> = (0..row.len() as u32)
+                        .filter(|&j| row[j as usize] <= limit)
+                        .collect();
+                    assert_eq!(scan.candidates(i, f64::from(limit)), want, "{name} row {i}");
                 }
             }
         }
