@@ -3,10 +3,14 @@
 //! distances of every row of `a` (and a lower bound on the third) and the
 //! two smallest of every row of `b`.
 //!
-//! The values it returns are approximate (f32, different summation order than
-//! the exact distance); [`crate::matcher`] uses them only to find candidates
-//! and re-checks every decision whose margin is below [`error_bound_sq`] with
-//! exact distances, so the final result equals the naive reference.
+//! The values it returns are approximate, with a bound on their error per
+//! row and per column ([`Approx`]); [`crate::matcher`] uses them only to find
+//! candidates and re-checks every decision whose margin is below the bound
+//! with exact distances, so the final result equals the naive reference.
+//! Two sources of distances share the tiles and updates below
+//! ([`pass_core`] over a [`Tiles`]): the int8 pass of [`vnni`] (AVX-512
+//! VNNI, bound from the quantisation errors) where the CPU has it, and the
+//! f32 kernel otherwise (bound [`error_bound_sq`], rounding only).
 //!
 //! Layout: `b` is packed into panels of `NB = 16` rows stored `[k][16]` and
 //! scaled by −2, with `|b|²` as the accumulators' start, so a dot product
@@ -16,12 +20,14 @@
 //!    × 1 panel = 12) of broadcast-FMAs write the tile's distances to a
 //!    12 KiB stack buffer (enough independent FMA chains to keep both FMA
 //!    ports busy);
-//! 2. one pass over the buffer per row updates the row's per-lane running top
-//!    two, as keys that carry the panel number in their low mantissa bits
-//!    (a min/max network, no compares or index registers);
-//! 3. one pass per panel updates its 16 columns' per-lane top two and the row
-//!    of the first (min/max plus one compare and blend).
+//! 2. each row's per-lane running top two is updated, as keys that carry the
+//!    panel number in their low mantissa bits (a min/max network, no
+//!    compares or index registers);
+//! 3. each panel's 16 columns' per-lane top two and the row of the first are
+//!    updated (min/max plus one compare and masked move).
 //!
+//! On AVX-512, steps 2 and 3 are one sweep over the buffer with the tile's
+//! column state in registers ([`tile_update_avx512`]); elsewhere two passes.
 //! Lane state stays in registers across a tile; nothing branches on the data.
 //! The lanes of a row are merged once at its end (three horizontal minima).
 //! Copies for AVX-512F, AVX2+FMA (picked at run time with

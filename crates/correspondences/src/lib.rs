@@ -12,7 +12,11 @@
 //!   check, see [`match_descriptors`] for the exact semantics (ties, fewer
 //!   than two candidates). The chapter does not say how it matched; these
 //!   rules are the spec's. [`match_descriptors_naive`] is the exact reference
-//!   the fast path is tested against.
+//!   the fast path is tested against. The fast path's first pass runs on
+//!   8-bit quantised descriptors (AVX-512 VNNI) or in f32, chosen at run
+//!   time, with exact re-checks of every close decision; for one image
+//!   matched against many, [`PreparedDescriptors`] quantises it once and
+//!   [`match_prepared`] gives the same matches.
 //! * Storage: [`CorrespondenceStore`] keeps the matches of a pair list in
 //!   checksummed, memory-mapped chunk files under a folder named by the
 //!   [`StoreKey`] hash; interrupted runs resume and corrupt chunks are redone.

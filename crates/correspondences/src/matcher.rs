@@ -351,13 +351,18 @@ pub fn match_descriptors_naive(
 ///   to the closest (ties: lowest `i`), so the result is always one-to-one.
 /// * `distance` is the exact distance (see [`exact_distance_sq`]).
 ///
-/// The fast path computes `|a|² + |b|² − 2 a·b` with a blocked f32 kernel
-/// (AVX-512 or AVX2+FMA when the CPU has them, detected at run time), then
-/// re-decides with exact distances every choice whose margin is below the
-/// kernel's rounding bound, so it returns exactly the naive result. Exact
-/// distances are computed only where needed: for the distance of a row that
-/// passes the ratio test, and for the ratio test itself when the approximate
-/// values, widened by the bound, do not settle it.
+/// The fast path computes approximate `|a|² + |b|² − 2 a·b` in one blocked
+/// pass that keeps every row's top two and every column's: on 8-bit
+/// quantised descriptors with AVX-512 VNNI when the CPU has it (error bound
+/// per row and column from the quantisation errors, about 0.02 on unit 32-d
+/// rows), else in f32 (AVX-512, AVX2+FMA or portable, picked at run time;
+/// bound about 1e-5). It then re-decides with exact distances every choice
+/// whose margin is below the bound, so it returns exactly the naive result.
+/// Exact distances are computed only where needed: for the distance of a
+/// row that passes the ratio test, and for the ratio test itself when the
+/// approximate values, widened by the bound, do not settle it. To match one
+/// set against many, [`PreparedDescriptors`] and [`match_prepared`] skip the
+/// quantisation of every call.
 pub fn match_descriptors(
     a: &DescriptorSet,
     b: &DescriptorSet,

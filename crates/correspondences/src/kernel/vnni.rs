@@ -5,31 +5,41 @@
 //!
 //! Quantisation, per descriptor `x` (a row of either set): `step = max|x_k| /
 //! 127` and `code_k = round(x_k / step)` in [−127, 127], so the dequantised
-//! `x̃ = step · code` differs from `x` by `δ = x − x̃`. The codes of `a` are
-//! stored offset by 128 as u8 (`vpdpbusd` wants one unsigned side), and each
-//! column's accumulator starts at `−128 · Σ_k code_b,k`, so it ends at the
-//! exact integer `D = code_a · code_b` (|D| ≤ 127² · dim < 2²⁴ for
-//! dim ≤ [`MAX_DIM`], so its conversion to f32 is exact too). The
-//! approximate squared distance is then
-//! `|a|² + (|b|² + (D · (−2 · step_b)) · step_a)` in f32, with the f32
-//! squared norms of the original rows.
+//! `x̃ = step · code` differs from `x` by `δ = x − x̃`. Both sets are packed
+//! 16 rows to a panel, `[panel][group of 4 dims][row][4 codes]`
+//! ([`Panels`], built with one gather per dimension so every per-row
+//! quantity is a lane): `b`'s panels are the 64-byte vectors `vpdpbusd`
+//! multiplies, `a`'s rows are read four bytes at a time and broadcast. The
+//! codes of `a` are stored offset by 128 as u8 (`vpdpbusd` wants one
+//! unsigned side), and each column's accumulator starts at
+//! `−128 · Σ_k code_b,k`, so it ends at the exact integer
+//! `D = code_a · code_b` (|D| ≤ 127² · dim < 2²⁴ for dim ≤ [`MAX_DIM`], so
+//! its conversion to f32 is exact too). The approximate squared distance is
+//! then `|a|² + (|b|² + (D · (−2 · step_b)) · step_a)` in f32, with the f32
+//! squared norms of the original rows. Micro-tiles of 8 rows × 2 panels (16
+//! accumulators) as in the f32 kernel: per 16 distances, 8 `vpdpbusd` for
+//! 32-d rows instead of 32 FMAs, then 4 operations to convert.
 //!
 //! Error bound (what makes the matcher's re-check exact): since
 //! `a·b − ã·b̃ = δa·b + ã·δb`, Cauchy–Schwarz gives
 //! `|a·b − ã·b̃| ≤ |δa|·|b| + |ã|·|δb|`; the squared distance errs by twice
 //! that, plus the f32 rounding of the norms and of the three operations
 //! after the (exact) integer dot product, which [`super::error_bound_sq`]
-//! covers with the larger of `|x|²` and `|x̃|²`. `|δ|`, `|x|` and `|x̃|` are
-//! computed per descriptor in f64 and rounded up, so the bound of row `i` is
+//! covers with the larger of `|x|²` and `|x̃|²`. `|δ|` and `|x|` are bounded
+//! per descriptor from their f32 sums of squares, rounded up (and
+//! `|x̃| ≤ |x| + |δ|`), so the bound of row `i` is
 //! `2 (|δa_i| · max_j |b_j| + |ã_i| · max_j |δb_j|)` plus the rounding term,
 //! and symmetrically per column. For unit 32-d descriptors it is about 0.02
 //! (squared distances span [0, 4]): wide next to the f32 kernel's 1e-5, but
 //! most decisions of the ratio test and the mutual check still have a larger
-//! margin.
+//! margin. Where one does not and the top two columns are not certain, the
+//! matcher asks for the row again ([`RowScan`]) and re-checks only the
+//! columns within twice the bound of the second.
 //!
-//! x86-64 only. Used only when the CPU has AVX-512F/BW/VL/VNNI, `dim ≤ MAX_DIM` and every
-//! squared norm is at most 2¹⁰⁰ (so no f32 operation can overflow); otherwise
-//! the f32 kernels run.
+//! x86-64 only. Used only when the CPU has AVX-512F/BW/VL/VNNI,
+//! `dim ≤ MAX_DIM` and every squared norm is at most 2¹⁰⁰ (so no f32
+//! operation can overflow); otherwise the f32 kernels run. Packings can be
+//! made once per set ([`Prepared`]) for matching one image against many.
 
 use std::borrow::Cow;
 
