@@ -84,6 +84,7 @@ pub struct LutScratch {
 /// does not wrap (`plain`) and of the one that does (`wrap`), the blend
 /// mask of the latter, and whether the low half (Θ < 64) is the plain one.
 #[derive(Clone, Debug)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(crate) struct Stream {
     pub(crate) slab: usize,
     pub(crate) a_i: usize,

@@ -416,14 +416,16 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
     let groups = body - body % group;
     for at in (0..groups).step_by(group) {
         let v: [__m512i; SUM_GROUP] = std::array::from_fn(|j| load_i32(grid, at + j * SUM_LANES));
-        if v.iter()
-            .all(|&v| _mm512_cmplt_epi32_mask(v, negligible) == u16::MAX)
-        {
+        let below = v
+            .iter()
+            .fold(u16::MAX, |m, &v| m & _mm512_cmplt_epi32_mask(v, negligible));
+        if below == u16::MAX {
             continue;
         }
         let mut t = exp16(v.map(x));
-        for (j, t) in t.iter_mut().enumerate() {
-            *t = without_skip(at + j * SUM_LANES, *t);
+        if (at..at + group).contains(&skip) {
+            let j = (skip - at) / SUM_LANES;
+            t[j] = without_skip(at + j * SUM_LANES, t[j]);
         }
         add(_mm512_add_ps(
             _mm512_add_ps(t[0], t[1]),
