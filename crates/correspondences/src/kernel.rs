@@ -213,9 +213,11 @@ impl ColTops {
 /// roundings of the final sums; `(4·dim + 32)·u` has ample head room. The
 /// absolute `(dim + 8) · 2⁻¹⁴⁶` covers results and squares that fall below
 /// the normal range (at most half a subnormal step, 2⁻¹⁵⁰, per operation).
+#[inline]
 pub(crate) fn error_bound_sq(dim: usize, max_a_sq: f32, max_b_sq: f32) -> f64 {
     let unit_roundoff = f64::from(f32::EPSILON) / 2.0;
-    let underflow = (dim as f64 + 8.0) * 2f64.powi(-146);
+    // 2⁻¹⁴⁶.
+    let underflow = (dim as f64 + 8.0) * 1.1210387714598537e-44;
     (4.0 * dim as f64 + 32.0) * unit_roundoff * (f64::from(max_a_sq) + f64::from(max_b_sq))
         + underflow
 }
@@ -1719,5 +1721,11 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The constants in the bounds are the powers of two they stand for.
+    #[test]
+    fn bound_constants_are_the_powers_of_two() {
+        assert_eq!(error_bound_sq(0, 0.0, 0.0), 8.0 * 2f64.powi(-146));
     }
 }

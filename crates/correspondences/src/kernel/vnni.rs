@@ -51,8 +51,12 @@ use super::{
 /// The largest dimension for the int8 pass: keeps `|D| < 2²⁴`.
 pub(crate) const MAX_DIM: usize = 1024;
 
-/// The largest squared norm (of a row, in f64) the int8 pass accepts.
-const MAX_NORM_SQ: f64 = 1.2676506002282294e30; // 2^100
+/// The largest squared norm (of a row, in f64) the int8 pass accepts: 2¹⁰⁰.
+const MAX_NORM_SQ: f64 = 1.2676506002282294e30;
+
+/// Absolute head room for subnormal results of the f32 steps after the dot
+/// product: 2⁻¹⁴⁰.
+const SUBNORMAL_RESULTS: f64 = 7.174648137343064e-43;
 
 /// Bytes of codes per group of four dimensions (one `vpdpbusd` lane).
 const GROUP: usize = 4;
@@ -536,10 +540,9 @@ fn approximate_panels<'p>(
     let mut rows = vec![EMPTY_ROW; pa.rows];
     let mut cols = ColTops::new(pb.rows);
     pass_core::<_, Avx512>(&mut QuantTiles { a: pa, b: pb }, &mut rows, &mut cols);
-    // Rounding: in f32 terms, plus an absolute 2⁻¹⁴⁰ for subnormal results.
-    let rounding = |x_sq: f64, y_sq: f64| {
-        error_bound_sq(dim, x_sq as f32, y_sq as f32) + 7.174648137343064e-43
-    };
+    // Rounding: in f32 terms, plus head room for subnormal results.
+    let rounding =
+        |x_sq: f64, y_sq: f64| error_bound_sq(dim, x_sq as f32, y_sq as f32) + SUBNORMAL_RESULTS;
     let row_bound: Vec<f64> = (0..pa.rows)
         .map(|i| {
             let deq = pa.norm[i] + pa.err[i];
@@ -752,6 +755,15 @@ mod tests {
             .chain(&approx.col_bound_sq)
             .fold(0.0f64, |m, &x| m.max(x));
         assert!(worst > 0.0 && worst < 0.05, "{worst}");
+    }
+
+    /// The constants are the powers of two their docs name.
+    #[test]
+    fn constants_are_the_powers_of_two() {
+        assert_eq!(MAX_NORM_SQ, 2f64.powi(100));
+        assert_eq!(SUBNORMAL_RESULTS, 2f64.powi(-140));
+        assert_eq!(TINY, 2f64.powi(-149));
+        assert_eq!(UNIT, 2f64.powi(-24));
     }
 
     /// Where the int8 pass cannot bound its error it declines, and the
