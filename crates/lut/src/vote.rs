@@ -16,7 +16,7 @@
 //! order of the correspondences, and the summary works on exact differences.
 //!
 //! The kernel is compiled three times: for the baseline target, with AVX2,
-//! and with AVX-512 (F, BW, DQ, VBMI), chosen at run time. The portable loop
+//! and with AVX-512 (F, BW, DQ), chosen at run time. The portable loop
 //! (also the AVX2 one, auto-vectorised) is correspondence-outer: slab rows
 //! front to back into a 16-bit grid in L1. The AVX-512 copy has hand-written
 //! loops for the presets: for N = 128, Φ-outer with four grid rows in
@@ -133,7 +133,7 @@ pub(crate) enum Kernel {
     /// Compiled with AVX2 enabled; only constructed after detecting AVX2.
     #[cfg(target_arch = "x86_64")]
     Avx2,
-    /// Compiled with AVX-512 F, BW, DQ and VBMI enabled, with hand-written inner
+    /// Compiled with AVX-512 F, BW and DQ enabled, with hand-written inner
     /// loops for N = 16 and 128; only constructed after detecting them.
     #[cfg(target_arch = "x86_64")]
     Avx512,

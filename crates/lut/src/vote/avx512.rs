@@ -1,4 +1,4 @@
-//! The AVX-512 copy of the vote (F, BW, DQ and VBMI), with hand-written inner
+//! The AVX-512 copy of the vote (F, BW and DQ), with hand-written inner
 //! loops for the presets N = 16 and N = 128; other N use the portable loop
 //! compiled with these features. Same integers as the portable kernel.
 
@@ -6,19 +6,12 @@ use std::arch::x86_64::{
     __m512, __m512i, _mm512_add_epi16, _mm512_add_pd, _mm512_add_ps, _mm512_castps_si512,
     _mm512_castps512_ps256, _mm512_castsi512_ps, _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask,
     _mm512_cmplt_ps_mask, _mm512_cvtepi32_ps, _mm512_cvtps_pd, _mm512_extractf32x8_ps,
-    _mm512_loadu_si512, _mm512_maskz_mov_ps, _mm512_max_epi32, _mm512_min_epi32, _mm512_mul_ps,
-    _mm512_permutex2var_epi64, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_pd,
-    _mm512_setzero_si512, _mm512_slli_epi32, _mm512_storeu_pd, _mm512_storeu_si512,
-    _mm512_sub_epi32, _mm512_sub_ps,
-};
-
-use crate::table::PAD_BEFORE;
-use std::arch::x86_64::{
-    _mm512_mask_blend_epi8, _mm512_permutex2var_epi16, _mm512_slli_epi16, _mm512_srli_epi16,
-    _mm512_sub_epi16,
-};
-use std::arch::x86_64::{
-    _mm512_mask_mov_epi32, _mm512_reduce_max_epi32, _mm512_unpackhi_epi16, _mm512_unpacklo_epi16,
+    _mm512_loadu_si512, _mm512_mask_blend_epi8, _mm512_mask_mov_epi32, _mm512_maskz_mov_ps,
+    _mm512_max_epi32, _mm512_min_epi32, _mm512_mul_ps, _mm512_permutex2var_epi16,
+    _mm512_permutex2var_epi64, _mm512_reduce_max_epi32, _mm512_set1_epi32, _mm512_set1_ps,
+    _mm512_setzero_pd, _mm512_setzero_si512, _mm512_slli_epi16, _mm512_slli_epi32,
+    _mm512_srli_epi16, _mm512_storeu_pd, _mm512_storeu_si512, _mm512_sub_epi16, _mm512_sub_epi32,
+    _mm512_sub_ps, _mm512_unpackhi_epi16, _mm512_unpacklo_epi16,
 };
 
 use super::{
@@ -26,16 +19,16 @@ use super::{
     finish_summary, fold_lanes, negligible_below, rest_term, shifts, vote_blocks,
 };
 use crate::BinnedCorrespondence;
+use crate::table::PAD_BEFORE;
 
 /// Whether this CPU runs the AVX-512 kernel.
 pub(super) fn detected() -> bool {
     std::arch::is_x86_feature_detected!("avx512f")
         && std::arch::is_x86_feature_detected!("avx512bw")
         && std::arch::is_x86_feature_detected!("avx512dq")
-        && std::arch::is_x86_feature_detected!("avx512vbmi")
 }
 
-#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 pub(super) fn score(
     slabs: &Slabs<'_>,
     corr: &[BinnedCorrespondence],
@@ -46,7 +39,7 @@ pub(super) fn score(
     summarise(&scratch.levels, scale)
 }
 
-#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 pub(super) fn vote(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &mut LutScratch) {
     let n = slabs.n;
     // The closure inherits this function's target features.
@@ -98,7 +91,7 @@ fn bytes_vector(bytes: &[u8; 64]) -> __m512i {
 /// is `even + 256 · odd` (entries 2t and 2t + 1), so the registers hold
 /// `Σ w` and `Σ (w >> 8)` per half, and `Σ even = Σ w − 256 · Σ odd` modulo
 /// 2¹⁶ is exact, because both sums are below 2¹⁶.
-#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn add_block_128(
     slabs: &Slabs<'_>,
     corr: &[BinnedCorrespondence],
@@ -207,7 +200,7 @@ const fn interleave_indices(from: u16) -> [u8; 64] {
 /// of block `D` of the slab), four loads of four rows (one per 128-bit
 /// lane) already in Θ order, widened as in the N = 128 kernel: `all[m]`
 /// sums the bytes read as 16-bit lanes, `odd[m]` their high bytes.
-#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn add_block_16(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], acc: &mut [u16]) {
     const N: usize = 16;
     const BLOCK: usize = 2 * N * N;
@@ -284,7 +277,7 @@ fn load_i32(grid: &[i32], at: usize) -> __m512i {
 /// The summary of `super::summarise`, bit for bit: the first maximum and
 /// the second value from one pass keeping each lane's two largest values,
 /// the sum with [`exp16`] on 16 lanes in the lane order of `rest_sum`.
-#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn summarise(grid: &[i32], scale: f64) -> Summary {
     let body = grid.len() - grid.len() % SUM_LANES;
     let mut first = _mm512_set1_epi32(i32::MIN);
@@ -328,7 +321,7 @@ fn summarise(grid: &[i32], scale: f64) -> Summary {
 
 /// The first index of `value` in `grid`, which holds it.
 #[inline]
-#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn first_index_of(grid: &[i32], body: usize, value: i32) -> usize {
     let target = _mm512_set1_epi32(value);
     for at in (0..body).step_by(SUM_LANES) {
@@ -349,7 +342,7 @@ fn first_index_of(grid: &[i32], body: usize, value: i32) -> usize {
 /// long dependency chain, and interleaving independent chains keeps both
 /// vector ports busy.
 #[inline]
-#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn exp16<const K: usize>(x: [__m512; K]) -> [__m512; K] {
     use exp_constants::*;
     let flush = _mm512_set1_ps(FLUSH);
@@ -388,7 +381,7 @@ fn exp16<const K: usize>(x: [__m512; K]) -> [__m512; K] {
 /// 0..8 and 8..16 go to two registers of f64 sums. A group whose terms are
 /// all exact zeros is skipped (skipping zeros changes nothing).
 #[inline]
-#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
     let body = grid.len() - grid.len() % SUM_LANES;
     let negligible = _mm512_set1_epi32(negligible_below(shift, per_level));
@@ -457,7 +450,7 @@ mod tests {
     use super::*;
     use crate::vote::exp_non_positive;
 
-    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
     fn exp_lanes(x: &[f32; 32]) -> [f32; 32] {
         // SAFETY: `x` holds 32 readable f32, 16 per load.
         let v = unsafe {
