@@ -381,7 +381,8 @@ pub fn match_descriptors(
                 let part = match_dense(&da, &db, a.dim, config);
                 (part, ia, ib)
             });
-            Ok(merge_signs(parts))
+            let [(m0, ia0, ib0), (m1, ia1, ib1)] = parts;
+            Ok(merge_signs([(m0, &ia0, &ib0), (m1, &ia1, &ib1)]))
         }
         _ => Ok(match_dense(a.data, b.data, a.dim, config)),
     }
@@ -389,7 +390,7 @@ pub fn match_descriptors(
 
 /// The matches of the two Laplacian signs' subsets (each with the original
 /// row indices of both subsets) in original indices, sorted by `i`.
-fn merge_signs(parts: [(Vec<Match>, Vec<u32>, Vec<u32>); 2]) -> Vec<Match> {
+fn merge_signs(parts: [(Vec<Match>, &[u32], &[u32]); 2]) -> Vec<Match> {
     let mut out = Vec::new();
     for (part, ia, ib) in parts {
         out.extend(part.into_iter().map(|m| Match {
@@ -469,7 +470,7 @@ pub fn match_prepared(
         (true, Some(sa), Some(sb)) => {
             let parts = [0, 1].map(|s| {
                 let ((ia, da, pa), (ib, db, pb)) = (&sa[s], &sb[s]);
-                (dense((da, pa), (db, pb)), ia.clone(), ib.clone())
+                (dense((da, pa), (db, pb)), ia.as_slice(), ib.as_slice())
             });
             Ok(merge_signs(parts))
         }
