@@ -322,9 +322,13 @@ impl Tiles for QuantTiles<'_> {
                 // runs only after AVX-512F/BW/VL/VNNI were detected.
                 unsafe {
                     if step == NP {
-                        dots_vnni::<MR, NP>(&arows, &steps, &nar, args, buf, m0, q * NB);
+                        if a.groups == 8 {
+                            dots_vnni::<MR, NP, 8>(&arows, &steps, &nar, args, buf, m0, q * NB);
+                        } else {
+                            dots_vnni::<MR, NP, 0>(&arows, &steps, &nar, args, buf, m0, q * NB);
+                        }
                     } else {
-                        dots_vnni::<MR, 1>(&arows, &steps, &nar, args, buf, m0, q * NB);
+                        dots_vnni::<MR, 1, 0>(&arows, &steps, &nar, args, buf, m0, q * NB);
                     }
                 }
                 q += step;
@@ -338,10 +342,12 @@ impl Tiles for QuantTiles<'_> {
 type PanelArgs<'a> = (&'a [u8], &'a [i32], &'a [f32], &'a [f32]);
 
 /// The distances of `MR` rows of `a` to the columns of `NP` panels, written
-/// to `out[row0 + r][col0 + c]`.
+/// to `out[row0 + r][col0 + c]`. `G` is the number of groups of four
+/// dimensions when known at compile time (8 for `surf32`; 0: from the
+/// shapes).
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
 #[inline]
-fn dots_vnni<const MR: usize, const NP: usize>(
+fn dots_vnni<const MR: usize, const NP: usize, const G: usize>(
     arows: &[&[u8]; MR],
     steps: &[f32; MR],
     na: &[f32; MR],
@@ -351,7 +357,11 @@ fn dots_vnni<const MR: usize, const NP: usize>(
     col0: usize,
 ) {
     use std::arch::x86_64::*;
-    let groups = panels.len() / (NP * NB * GROUP);
+    let groups = if G == 0 {
+        panels.len() / (NP * NB * GROUP)
+    } else {
+        G
+    };
     assert!(
         panels.len() == NP * groups * NB * GROUP
             && init.len() == NP * NB
@@ -480,7 +490,8 @@ pub(crate) struct RowScan<'p> {
 
 impl RowScan<'_> {
     /// The columns whose approximate squared distance to row `i` (as the
-    /// pass computed it) is at most `limit`, in increasing order.
+    /// pass computed it) is at most `limit`, in increasing order (padding
+    /// columns never, whatever the limit).
     pub(crate) fn candidates(&self, i: usize, limit: f64) -> Vec<u32> {
         // SAFETY: a `RowScan` is only built from packings made after
         // AVX-512F/BW/VL/VNNI were detected.
@@ -503,7 +514,7 @@ fn candidates_vnni(a: &Panels, b: &Panels, i: usize, limit: f64) -> Vec<u32> {
             &b.scale[cols.clone()],
             &b.norm_sq[cols],
         );
-        dots_vnni::<1, 1>(
+        dots_vnni::<1, 1, 0>(
             &[a.row_codes(i)],
             &[a.step[i]],
             &[a.norm_sq[i]],
@@ -512,7 +523,8 @@ fn candidates_vnni(a: &Panels, b: &Panels, i: usize, limit: f64) -> Vec<u32> {
             0,
             0,
         );
-        for (c, &d) in buf[0][..NB].iter().enumerate() {
+        let live = NB.min(b.rows - p * NB);
+        for (c, &d) in buf[0][..live].iter().enumerate() {
             if f64::from(d) <= limit {
                 out.push((p * NB + c) as u32);
             }
@@ -665,10 +677,9 @@ mod tests {
             for (i, row) in tiles.iter().enumerate() {
                 let mut sorted: Vec<f32> = row.clone();
                 sorted.sort_by(f32::total_cmp);
-                for limit in [sorted[0], sorted[sorted.len() / 2], f32::MAX] {
-                    let want: Vec<u32> = (0..row.len() as u32)
-                        .filter(|&j| row[j as usize] <= limit)
-                        .collect();
+                let real = (b.len() / dim) as u32;
+                for limit in [sorted[0], sorted[sorted.len() / 2], f32::INFINITY] {
+                    let want: Vec<u32> = (0..real).filter(|&j| row[j as usize] <= limit).collect();
                     assert_eq!(scan.candidates(i, f64::from(limit)), want, "{name} row {i}");
                 }
             }
