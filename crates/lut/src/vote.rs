@@ -29,9 +29,10 @@
 //! reassociation), so their results are identical bit for bit.
 //!
 //! Measured on the development machine (Sapphire-Rapids-class Xeon, one
-//! core, 50 correspondences): LUT16 0.47 µs per pair (1.48 µs with the
-//! 16-bit Φ-outer AVX2 vote), LUT128 about 30 µs (117 µs), of which about
-//! 7 µs is the summary's 16384 exponentials.
+//! core, 50 random correspondences, another job on the second core): LUT16
+//! 0.44–0.57 µs per pair (1.43–1.54 µs with the 16-bit Φ-outer AVX2 vote),
+//! LUT128 32–40 µs (118–126 µs), of which about 7 µs is the summary's 16384
+//! exponentials and about 6 µs waiting for table rows from L3.
 
 use dataset::RelativePose;
 
