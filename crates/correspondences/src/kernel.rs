@@ -266,10 +266,10 @@ fn exact_distance_sq_avx512(a: &[f32], b: &[f32]) -> f64 {
     ((p[0] + p[4]) + (p[1] + p[5])) + ((p[2] + p[6]) + (p[3] + p[7]))
 }
 
-/// The approximate pass's results: every row's top three and every column's
-/// top two, and bounds on `|approx − exact|` of every value a row's top
-/// holds (`row_bound_sq`, keys included) and of a column's
-/// (`col_bound_sq`).
+/// The approximate pass's results: every row's top two (and bound on the
+/// third) and every column's top two, and bounds on `|approx − exact|` of
+/// every value a row's top holds (`row_bound_sq`, keys included) and of a
+/// column's (`col_bound_sq`).
 pub(crate) struct Approx<'p> {
     pub(crate) rows: Vec<RowTop>,
     pub(crate) cols: ColTops,
@@ -622,7 +622,8 @@ trait Isa {
     fn tile_update(tile: TileUpdate, lanes: &mut [RowLanes; TR], cols: &mut ColTops) {
         tile_update_steps::<Self>(tile, lanes, cols);
     }
-    /// Merges the lanes of a row into its top three.
+    /// Merges the lanes of a row into its top two and the bound on its
+    /// third.
     fn reduce(l: &RowLanes, low_mask: u32) -> RowTop {
         reduce_lanes(l, low_mask)
     }

@@ -298,13 +298,12 @@ impl Tiles for QuantTiles<'_> {
     #[inline(always)]
     fn fill(&mut self, r0: usize, live: usize, p0: usize, np: usize, buf: &mut TileBuf) {
         let (a, b) = (self.a, self.b);
-        let panel_len = a.groups * NB * GROUP;
-        let row_codes = |i| a.row_codes(i);
+        let panel_len = b.groups * NB * GROUP;
         for m0 in (0..live).step_by(MR) {
-            // MR divides NB and TR: the MR rows lie in one panel of `a`
-            // (padded to whole panels).
+            // MR divides NB and TR, so the MR rows lie in one panel of `a`,
+            // which is padded to whole panels: they all exist.
             let row = r0 + m0;
-            let arows: [&[u8]; MR] = std::array::from_fn(|r| row_codes(row + r));
+            let arows: [&[u8]; MR] = std::array::from_fn(|r| a.row_codes(row + r));
             let steps: [f32; MR] = std::array::from_fn(|r| a.step[row + r]);
             let nar: [f32; MR] = std::array::from_fn(|r| a.norm_sq[row + r]);
             let mut q = 0;
