@@ -242,6 +242,19 @@ fn all_kernels_agree_bit_for_bit() {
                     (score, scratch.levels().to_vec())
                 })
                 .collect();
+            let rotations: Vec<_> = kernels
+                .iter()
+                .map(|&kernel| {
+                    table
+                        .score_rotation_with(kernel, &correspondences, &mut LutScratch::default())
+                        .expect("bins in range")
+                })
+                .collect();
+            for r in &rotations[1..] {
+                assert_eq!(r.theta_bin, rotations[0].theta_bin);
+                assert_eq!(r.similarity.to_bits(), rotations[0].similarity.to_bits());
+                assert_eq!(r.log_odds.to_bits(), rotations[0].log_odds.to_bits());
+            }
             let (score_a, levels_a) = &results[0];
             for (score_b, levels_b) in &results[1..] {
                 assert_eq!(levels_a, levels_b);

@@ -190,25 +190,44 @@ impl Kernel {
             Kernel::Avx512 => unsafe { avx512::score(slabs, corr, scratch, scale) },
         }
     }
+}
 
-    /// Writes the level sums into `scratch` (length N², index `Φ · N + Θ`)
-    /// without summarising them.
-    pub(crate) fn vote(
+impl Kernel {
+    /// The vote and [`summarise_rotation`], compiled for this kernel's
+    /// instruction set (the same operations in the same order, so the same
+    /// bits).
+    pub(crate) fn rotation(
         self,
         slabs: &Slabs<'_>,
         corr: &[BinnedCorrespondence],
         scratch: &mut LutScratch,
-    ) {
+        scale: f64,
+    ) -> (usize, f64, f64) {
         match self {
-            Kernel::Portable => vote_portable(slabs, corr, scratch),
+            Kernel::Portable => {
+                vote_portable(slabs, corr, scratch);
+                summarise_rotation(slabs.n, &scratch.levels, scale)
+            }
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Avx2` is only constructed after detecting AVX2.
-            Kernel::Avx2 => unsafe { vote_avx2(slabs, corr, scratch) },
+            Kernel::Avx2 => unsafe { rotation_avx2(slabs, corr, scratch, scale) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Avx512` is only constructed after detecting its features.
-            Kernel::Avx512 => unsafe { avx512::vote(slabs, corr, scratch) },
+            Kernel::Avx512 => unsafe { avx512::rotation(slabs, corr, scratch, scale) },
         }
     }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn rotation_avx2(
+    slabs: &Slabs<'_>,
+    corr: &[BinnedCorrespondence],
+    scratch: &mut LutScratch,
+    scale: f64,
+) -> (usize, f64, f64) {
+    vote_generic(slabs, corr, scratch);
+    summarise_rotation(slabs.n, &scratch.levels, scale)
 }
 
 fn score_portable(
@@ -235,12 +254,6 @@ fn score_avx2(
 ) -> Summary {
     vote_generic(slabs, corr, scratch);
     summarise(slabs.n, &scratch.levels, scale)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn vote_avx2(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &mut LutScratch) {
-    vote_generic(slabs, corr, scratch);
 }
 
 /// The vote in blocks of [`BLOCK`] correspondences: `add_block` adds one
@@ -348,6 +361,7 @@ pub struct LutRotationScore {
 /// Per-Θ log-marginals `m_Θ = ln Σ_Φ exp(logL[Φ, Θ])` of a level grid
 /// (nats), each shifted by its own column maximum so that none underflows;
 /// then the best Θ (the first maximum) and its posterior share.
+#[inline(always)]
 pub(crate) fn summarise_rotation(n: usize, grid: &[i32], scale: f64) -> (usize, f64, f64) {
     let mut column_max = vec![i32::MIN; n];
     for row in grid.chunks_exact(n) {
@@ -717,10 +731,18 @@ impl LutTable {
         correspondences: &[BinnedCorrespondence],
         scratch: &mut LutScratch,
     ) -> Result<LutRotationScore, LutError> {
+        self.score_rotation_with(Kernel::detect(), correspondences, scratch)
+    }
+
+    pub(crate) fn score_rotation_with(
+        &self,
+        kernel: Kernel,
+        correspondences: &[BinnedCorrespondence],
+        scratch: &mut LutScratch,
+    ) -> Result<LutRotationScore, LutError> {
         let binning = self.checked_binning(correspondences)?;
-        let n = usize::from(self.n_bins());
-        Kernel::detect().vote(&self.slabs(), correspondences, scratch);
-        let (best, similarity, log_odds) = summarise_rotation(n, &scratch.levels, self.scale);
+        let (best, similarity, log_odds) =
+            kernel.rotation(&self.slabs(), correspondences, scratch, self.scale);
         // best < N ≤ 65536.
         let theta_bin = best as u16;
         Ok(LutRotationScore {

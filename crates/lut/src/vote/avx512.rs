@@ -16,7 +16,8 @@ use std::arch::x86_64::{
 
 use super::{
     LutScratch, SUM_GROUP, SUM_LANES, Slabs, Stream, Summary, add_block_generic, exp_constants,
-    finish_summary, fold_lanes, negligible_below, rest_term, shifts, vote_blocks,
+    finish_summary, fold_lanes, negligible_below, rest_term, shifts, summarise_rotation,
+    vote_blocks,
 };
 use crate::BinnedCorrespondence;
 use crate::table::PAD_BEFORE;
@@ -37,6 +38,17 @@ pub(super) fn score(
 ) -> Summary {
     vote(slabs, corr, scratch);
     summarise(&scratch.levels, scale)
+}
+
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+pub(super) fn rotation(
+    slabs: &Slabs<'_>,
+    corr: &[BinnedCorrespondence],
+    scratch: &mut LutScratch,
+    scale: f64,
+) -> (usize, f64, f64) {
+    vote(slabs, corr, scratch);
+    summarise_rotation(slabs.n, &scratch.levels, scale)
 }
 
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
