@@ -134,8 +134,8 @@ pub(crate) const SMALL_N: usize = 16;
 /// A byte buffer whose start is 64-byte aligned (one cache line), so that
 /// each 64-byte vector load of a table row touches one line, with
 /// [`PAD_BEFORE`] zero bytes before it and [`PAD_AFTER`] after it, so that
-/// a kernel may load a whole vector that straddles the buffer's ends (and
-/// discard the bytes outside) with plain bounds-checked slices.
+/// a kernel may load a whole vector that straddles the data's ends (and
+/// discard the bytes outside) without leaving the buffer.
 #[derive(Debug)]
 pub(crate) struct CacheAligned {
     storage: Vec<u8>,
