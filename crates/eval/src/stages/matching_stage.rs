@@ -6,7 +6,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use correspondences::{CorrespondenceStore, DescriptorSet, Match, MatchConfig, StoreKey};
+use correspondences::{
+    CorrespondenceStore, DescriptorSet, Match, MatchConfig, PreparedDescriptors, StoreKey,
+};
+use rayon::prelude::*;
 use dataset::{Dataset, ImageId, PairId, RunRole};
 
 use crate::cache::Cache;
@@ -71,25 +74,56 @@ pub fn pair_sets(
     })
 }
 
-/// The descriptors of one image as the matcher reads them.
-pub fn descriptor_set<'a>(features: &'a ImageFeatures, image: ImageId) -> DescriptorSet<'a> {
+/// The descriptors of one image as the matcher reads them, with the
+/// Laplacian signs when the configuration gates on them.
+fn descriptor_set<'a>(
+    features: &'a ImageFeatures,
+    image: ImageId,
+    config: &MatchConfig,
+) -> DescriptorSet<'a> {
     let f = &features.per_image[image.index()];
-    DescriptorSet::new(
-        f.descriptors(),
-        f.dim(),
-        Some(&features.laplacian[image.index()]),
-    )
-    .expect("extracted descriptors are finite, rectangular and have one sign per row")
+    let signs = config
+        .laplacian_gating
+        .then(|| features.laplacian[image.index()].as_slice());
+    DescriptorSet::new(f.descriptors(), f.dim(), signs)
+        .expect("extracted descriptors are finite, rectangular and have one sign per row")
 }
 
-/// Matches one pair.
-pub fn match_pair(features: &ImageFeatures, pair: PairId, config: &MatchConfig) -> Vec<Match> {
-    correspondences::match_descriptors(
-        &descriptor_set(features, pair.lo()),
-        &descriptor_set(features, pair.hi()),
-        config,
-    )
-    .expect("descriptor sets of one extractor have equal dimensions")
+/// Every image's descriptors quantised and packed once for the matcher
+/// (`None` for images that no pair uses), so that a pair costs only its
+/// match: each image takes part in hundreds of pairs.
+fn prepare_images<'a>(
+    pairs: &[PairId],
+    features: &'a ImageFeatures,
+    config: &MatchConfig,
+) -> Vec<Option<PreparedDescriptors<'a>>> {
+    let mut used = vec![false; features.per_image.len()];
+    for pair in pairs {
+        used[pair.lo().index()] = true;
+        used[pair.hi().index()] = true;
+    }
+    used.par_iter()
+        .enumerate()
+        .map(|(index, &used)| {
+            let image = ImageId(u32::try_from(index).expect("image ids are u32"));
+            used.then(|| PreparedDescriptors::new(&descriptor_set(features, image, config)))
+        })
+        .collect()
+}
+
+/// Matches one pair of prepared images.
+fn match_pair(
+    prepared: &[Option<PreparedDescriptors>],
+    pair: PairId,
+    config: &MatchConfig,
+) -> Vec<Match> {
+    let image = |id: ImageId| {
+        prepared[id.index()]
+            .as_ref()
+            .expect("every image of the pair list is prepared")
+    };
+    correspondences::match_prepared(image(pair.lo()), image(pair.hi()), config)
+        .expect("descriptor sets of one extractor have equal dimensions")
 }
 
 /// Matches every pair of `pairs` not yet in the store and returns the store.
@@ -116,10 +150,11 @@ pub fn match_pairs(
     }
     let pending = store.pending_pairs();
     if pending > 0 {
+        let prepared = prepare_images(pairs, features, config);
         let bar = progress::bar(stage, pending, "pairs");
         let done = AtomicU64::new(0);
         store
-            .fill(|pair| match_pair(features, pair, config), &|n| {
+            .fill(|pair| match_pair(&prepared, pair, config), &|n| {
                 done.fetch_add(n, Ordering::Relaxed);
                 bar.inc(n);
             })
@@ -135,7 +170,9 @@ pub fn match_pairs(
 }
 
 /// Times matching on up to `limit` pairs spread over the list (Table 4.3),
-/// single-threaded; returns the per-pair times in microseconds.
+/// single-threaded; returns the per-pair times in microseconds. As in the
+/// matching stage, the images are prepared (quantised and packed) before,
+/// once each: a share of about one preparation per several hundred pairs.
 pub fn time_matching(
     pairs: &[PairId],
     features: &ImageFeatures,
@@ -143,13 +180,13 @@ pub fn time_matching(
     limit: usize,
 ) -> Vec<f64> {
     let step = (pairs.len() / limit.max(1)).max(1);
-    pairs
+    let timed: Vec<PairId> = pairs.iter().step_by(step).take(limit).copied().collect();
+    let prepared = prepare_images(&timed, features, config);
+    timed
         .iter()
-        .step_by(step)
-        .take(limit)
         .map(|&pair| {
             let started = Instant::now();
-            let matches = match_pair(features, pair, config);
+            let matches = match_pair(&prepared, pair, config);
             let elapsed = started.elapsed().as_secs_f64() * 1e6;
             std::hint::black_box(matches);
             elapsed

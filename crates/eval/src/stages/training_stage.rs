@@ -14,8 +14,9 @@ use crate::stages::features_stage::ImageFeatures;
 use crate::stages::scoring::{LutMeasure, PairInput, bin_keypoints, matches_of, pair_truth};
 use crate::stages::{Provenance, StageLog};
 
-/// Format version of the cached tables and sweeps.
-const TRAINING_VERSION: u32 = 1;
+/// Format version of the cached tables and sweeps (2: the `lut` crate's
+/// 8-bit table, its file format 2).
+const TRAINING_VERSION: u32 = 2;
 
 /// Pairs per parallel training chunk; the result does not depend on it
 /// (integer counts), only the memory: one N³ count table per chunk in flight.
