@@ -9,8 +9,8 @@ use anyhow::{Context, Result, bail};
 use correspondences::{
     CorrespondenceStore, DescriptorSet, Match, MatchConfig, PreparedDescriptors, StoreKey,
 };
-use rayon::prelude::*;
 use dataset::{Dataset, ImageId, PairId, RunRole};
+use rayon::prelude::*;
 
 use crate::cache::Cache;
 use crate::config::PairsConfig;
