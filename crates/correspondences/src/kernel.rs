@@ -1402,8 +1402,17 @@ pub(crate) fn approximations() -> Vec<(&'static str, Approximate)> {
         }
         if vnni::available() {
             out.push(("vnni", |a, b, d| {
-                vnni::approximate(a, b, d).unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
+                vnni::approximate_with(a, b, d, vnni::Engine::Vnni)
+                    .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
+        }
+        if vnni::Engine::Amx.usable() {
+            out.push(("amx", |a, b, d| {
+                vnni::approximate_with(a, b, d, vnni::Engine::Amx)
+                    .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
+            }));
+        } else {
+            eprintln!("note: AMX is not usable here: the AMX pass is not tested");
         }
     }
     out

@@ -43,6 +43,8 @@
 
 use std::borrow::Cow;
 
+mod amx;
+
 use super::{
     Approx, Avx512, ColTops, EMPTY_ROW, NB, TR, TileBuf, Tiles, error_bound_sq, key_error_sq,
     key_mask, pass_core,
@@ -421,33 +423,72 @@ pub(crate) fn available() -> bool {
         && std::arch::is_x86_feature_detected!("avx512vnni")
 }
 
+/// Which instructions take the int8 dot products; both give the same
+/// integers, so the same values and bounds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Engine {
+    /// `vpdpbusd` micro-tiles ([`dots_vnni`]).
+    Vnni,
+    /// AMX `tdpbusd` blocks ([`amx`]).
+    Amx,
+}
+
+impl Engine {
+    /// AMX where this process can use it, else VNNI.
+    pub(crate) fn best() -> Self {
+        if amx::usable() { Self::Amx } else { Self::Vnni }
+    }
+
+    /// Whether this engine runs here ([`available`], and for AMX
+    /// [`amx::usable`] too).
+    pub(crate) fn usable(self) -> bool {
+        available() && (self == Self::Vnni || amx::usable())
+    }
+}
+
 /// The int8 pass over the non-empty sets `a` and `b` (row-major, `dim`
-/// values a row), with its per-row and per-column bounds; `None` when the CPU
-/// lacks AVX-512F/BW/VL/VNNI, `dim > MAX_DIM`, a squared norm exceeds 2¹⁰⁰, or `b` has more
-/// than 2²⁰ panels: the caller then runs the f32 kernel.
+/// values a row), with its per-row and per-column bounds, on the best
+/// [`Engine`]; `None` when the CPU lacks AVX-512F/BW/VL/VNNI, `dim >
+/// MAX_DIM`, a squared norm exceeds 2¹⁰⁰, or `b` has more than 2²⁰ panels:
+/// the caller then runs the f32 kernel.
 pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Option<Approx<'static>> {
-    if !available() || dim > MAX_DIM || key_mask((b.len() / dim).div_ceil(NB)).is_none() {
+    approximate_with(a, b, dim, Engine::best())
+}
+
+/// [`approximate`] on a given engine (`None` also where it is not
+/// [`Engine::usable`]).
+pub(crate) fn approximate_with(
+    a: &[f32],
+    b: &[f32],
+    dim: usize,
+    engine: Engine,
+) -> Option<Approx<'static>> {
+    if !engine.usable() || dim > MAX_DIM || key_mask((b.len() / dim).div_ceil(NB)).is_none() {
         return None;
     }
-    // SAFETY: AVX-512F/BW/VL/VNNI detected just above.
-    unsafe { approximate_vnni(a, b, dim) }
+    // SAFETY: AVX-512F/BW/VL/VNNI detected just above (`Engine::usable`).
+    unsafe { approximate_vnni(a, b, dim, engine) }
 }
 
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
-fn approximate_vnni(a: &[f32], b: &[f32], dim: usize) -> Option<Approx<'static>> {
+fn approximate_vnni(a: &[f32], b: &[f32], dim: usize, engine: Engine) -> Option<Approx<'static>> {
     approximate_panels(
         Cow::Owned(Panels::new(a, dim, true)),
         Cow::Owned(Panels::new(b, dim, false)),
         dim,
+        engine,
+        None,
     )
 }
 
 /// One set quantised once for either side of the int8 pass (for matching
 /// one image against many, see `crate::PreparedDescriptors`): the codes as
-/// they are and offset by 128.
+/// they are and offset by 128, and the latter row by row where AMX runs.
 pub(crate) struct Prepared {
     unsigned: Panels,
     signed: Panels,
+    /// [`amx::by_row`] of `unsigned`; empty where AMX is not usable.
+    unsigned_rows: Vec<u8>,
 }
 
 impl Prepared {
@@ -464,7 +505,16 @@ impl Prepared {
         }
         let mut unsigned = signed.clone();
         unsigned.data.iter_mut().for_each(|x| *x ^= 0x80);
-        Some(Self { unsigned, signed })
+        let unsigned_rows = if amx::usable() {
+            amx::by_row(&unsigned)
+        } else {
+            Vec::new()
+        };
+        Some(Self {
+            unsigned,
+            signed,
+            unsigned_rows,
+        })
     }
 }
 
@@ -478,7 +528,17 @@ pub(crate) fn approximate_prepared<'p>(
     key_mask(b.signed.panels)?;
     // SAFETY: `Prepared` values exist only where AVX-512F/BW/VL/VNNI were
     // detected (`Prepared::new`).
-    unsafe { approximate_panels(Cow::Borrowed(&a.unsigned), Cow::Borrowed(&b.signed), dim) }
+    unsafe {
+        approximate_panels(
+            Cow::Borrowed(&a.unsigned),
+            Cow::Borrowed(&b.signed),
+            dim,
+            Engine::best(),
+            Some(&a.unsigned_rows)
+                .filter(|r| !r.is_empty())
+                .map(Vec::as_slice),
+        )
+    }
 }
 
 /// The packings a pass ran on, kept for [`RowScan::candidates`].
@@ -532,13 +592,16 @@ fn candidates_vnni(a: &Panels, b: &Panels, i: usize, limit: f64) -> Vec<u32> {
     out
 }
 
-/// The int8 pass on `pa` (built `unsigned`) and `pb` (signed), with the
-/// bounds; `None` when a squared norm exceeds 2¹⁰⁰.
+/// The int8 pass on `pa` (built `unsigned`) and `pb` (signed) on `engine`
+/// (usable here), with the bounds; `None` when a squared norm exceeds
+/// 2¹⁰⁰. `a_rows`: `a`'s [`amx::by_row`] if made already.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
 fn approximate_panels<'p>(
     a_pack: Cow<'p, Panels>,
     b_pack: Cow<'p, Panels>,
     dim: usize,
+    engine: Engine,
+    a_rows: Option<&[u8]>,
 ) -> Option<Approx<'p>> {
     let (pa, pb) = (a_pack.as_ref(), b_pack.as_ref());
     let (max_deq_a, max_err_a) = (pa.max_deq, pa.max_err);
@@ -550,7 +613,30 @@ fn approximate_panels<'p>(
     }
     let mut rows = vec![EMPTY_ROW; pa.rows];
     let mut cols = ColTops::new(pb.rows);
-    pass_core::<_, Avx512>(&mut QuantTiles { a: pa, b: pb }, &mut rows, &mut cols);
+    match engine {
+        Engine::Vnni => {
+            pass_core::<_, Avx512>(&mut QuantTiles { a: pa, b: pb }, &mut rows, &mut cols);
+        }
+        Engine::Amx => {
+            let made;
+            let a_rows = match a_rows {
+                Some(r) => r,
+                None => {
+                    made = amx::by_row(pa);
+                    &made
+                }
+            };
+            let config = amx::TileConfig::new(pa.groups);
+            let loaded = config.load();
+            let mut tiles = amx::AmxTiles {
+                a: pa,
+                a_rows,
+                b: pb,
+                config: &loaded,
+            };
+            pass_core::<_, Avx512>(&mut tiles, &mut rows, &mut cols);
+        }
+    }
     // Rounding: in f32 terms, plus head room for subnormal results.
     let rounding =
         |x_sq: f64, y_sq: f64| error_bound_sq(dim, x_sq as f32, y_sq as f32) + SUBNORMAL_RESULTS;
@@ -655,6 +741,126 @@ mod tests {
                     assert_eq!(tiles[i][j], f32::INFINITY, "{name} padding");
                 }
             }
+        }
+    }
+
+    /// Every tile of the AMX pass, as [`all_tiles`] does for VNNI.
+    fn all_tiles_amx(pa: &Panels, pb: &Panels) -> Vec<Vec<f32>> {
+        let a_rows = amx::by_row(pa);
+        let config = amx::TileConfig::new(pa.groups);
+        let loaded = config.load();
+        let mut tiles = amx::AmxTiles {
+            a: pa,
+            a_rows: &a_rows,
+            b: pb,
+            config: &loaded,
+        };
+        let mut out = vec![vec![0.0f32; pb.panels * NB]; pa.rows];
+        let mut buf: TileBuf = [[0.0; super::super::TC]; TR];
+        for r0 in (0..pa.rows).step_by(TR) {
+            let live = TR.min(pa.rows - r0);
+            for p0 in (0..pb.panels).step_by(super::super::TP) {
+                let np = super::super::TP.min(pb.panels - p0);
+                tiles.fill(r0, live, p0, np, &mut buf);
+                for r in 0..live {
+                    out[r0 + r][p0 * NB..(p0 + np) * NB].copy_from_slice(&buf[r][..np * NB]);
+                }
+            }
+        }
+        out
+    }
+
+    /// The stress sets, and shapes for every AMX chunking (only a last
+    /// chunk, one and two full chunks, full chunks and a last one) and
+    /// tile of rows (fewer than 16, between 16 and 24, several tiles with
+    /// a partial last one).
+    fn amx_cases() -> Vec<(String, usize, Vec<f32>, Vec<f32>)> {
+        let mut rng = Pcg64::seed_from_u64(31);
+        let mut cases: Vec<_> = adversarial()
+            .into_iter()
+            .map(|(name, dim, a, b)| (name.to_string(), dim, a, b))
+            .collect();
+        for (dim, ra, rb) in [
+            (32, 5, 20),
+            (32, 19, 33),
+            (32, 77, 130),
+            (100, 30, 40),
+            (64, 25, 17),
+            (13, 49, 3),
+        ] {
+            let a = (0..ra * dim).map(|_| uniform(&mut rng)).collect();
+            let b = (0..rb * dim).map(|_| uniform(&mut rng)).collect();
+            cases.push((format!("{dim}-d {ra}x{rb}"), dim, a, b));
+        }
+        cases
+    }
+
+    /// The AMX tiles are the VNNI tiles bit for bit (so the plain quantised
+    /// distances, by the test above), padding included.
+    #[test]
+    fn amx_tiles_equal_the_vnni_tiles() {
+        if !Engine::Amx.usable() {
+            eprintln!("note: AMX is not usable here: amx_tiles_equal_the_vnni_tiles skipped");
+            return;
+        }
+        for (name, dim, a, b) in amx_cases() {
+            // SAFETY: AVX-512F/BW/VL/VNNI detected above (Engine::usable).
+            let (pa, pb) = unsafe { (Panels::new(&a, dim, true), Panels::new(&b, dim, false)) };
+            let (vnni, amx) = (all_tiles(&pa, &pb), all_tiles_amx(&pa, &pb));
+            for (i, (v, m)) in vnni.iter().zip(&amx).enumerate() {
+                for (j, (x, y)) in v.iter().zip(m).enumerate() {
+                    assert_eq!(x.to_bits(), y.to_bits(), "{name} ({i}, {j})");
+                }
+            }
+        }
+    }
+
+    /// `by_row` holds row `i`'s codes (plus 128) at `i · 4 · groups`, code
+    /// 0 (128) past `dim`, zero bytes past the rows, up to whole tiles of
+    /// rows.
+    #[test]
+    fn by_row_holds_the_plain_codes() {
+        if !available() {
+            return;
+        }
+        for (name, dim, a, _) in amx_cases() {
+            // SAFETY: AVX-512F/BW/VL detected above.
+            let pa = unsafe { Panels::new(&a, dim, true) };
+            let rows = amx::by_row(&pa);
+            let k = dim.div_ceil(GROUP) * GROUP;
+            assert_eq!(rows.len(), (a.len() / dim).div_ceil(TR) * TR * k, "{name}");
+            let mut want = vec![0u8; rows.len()];
+            for (i, x) in a.chunks_exact(dim).enumerate() {
+                want[i * k..(i + 1) * k].fill(128);
+                for (t, c) in quantise(x).1.into_iter().enumerate() {
+                    want[i * k + t] = (c + 128) as u8;
+                }
+            }
+            assert_eq!(rows, want, "{name}");
+        }
+    }
+
+    /// The whole pass on AMX gives the VNNI pass's tops and bounds.
+    #[test]
+    fn amx_pass_equals_the_vnni_pass() {
+        if !Engine::Amx.usable() {
+            eprintln!("note: AMX is not usable here: amx_pass_equals_the_vnni_pass skipped");
+            return;
+        }
+        for (name, dim, a, b) in amx_cases() {
+            let v = approximate_with(&a, &b, dim, Engine::Vnni).expect("in range");
+            let m = approximate_with(&a, &b, dim, Engine::Amx).expect("in range");
+            for (x, y) in v.rows.iter().zip(&m.rows) {
+                assert_eq!(x.index, y.index, "{name}");
+                let bits = |t: &crate::kernel::RowTop| t.value_sq.map(f32::to_bits);
+                assert_eq!(bits(x), bits(y), "{name}");
+            }
+            assert_eq!(v.cols.index, m.cols.index, "{name}");
+            let bits = |c: &[f32]| c.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&v.cols.first_sq), bits(&m.cols.first_sq), "{name}");
+            assert_eq!(bits(&v.cols.second_sq), bits(&m.cols.second_sq), "{name}");
+            assert_eq!(v.row_bound_sq, m.row_bound_sq, "{name}");
+            assert_eq!(v.col_bound_sq, m.col_bound_sq, "{name}");
         }
     }
 

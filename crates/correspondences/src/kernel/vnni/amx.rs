@@ -1,0 +1,412 @@
+//! The int8 first pass on Intel AMX: the same quantised codes, integers and
+//! f32 steps as the VNNI pass ([`super`]), with the dot products taken by the
+//! tile unit instead of `vpdpbusd`.
+//!
+//! One `tdpbusd` multiplies a tile of 16 rows × up to 64 code bytes of `a`
+//! (u8, the codes offset by 128) by a tile of up to 16 rows × 64 bytes of
+//! `b` (s8) into 16 × 16 exact i32 sums. `b`'s panels are already in the
+//! layout the second operand wants (`[group][column][4 codes]`, one 64-byte
+//! row per group of four dimensions), so they load as they are; `a` needs its
+//! codes row by row ([`by_row`]: each row's bytes contiguous, rows padded to
+//! whole tiles of `TR`). A tile of the pass (`TR = 24` rows × up to `TP`
+//! panels) is one block of 16 rows and one of 8 per panel: for 32-d rows
+//! that is one tile load of `b` and two `tdpbusd` per panel, where VNNI
+//! needs 8 `vpdpbusd` (and 8 broadcasts) per 16 distances. The sums are
+//! stored (`tilestored`) straight into the tile buffer as i32, then
+//! converted in place with AVX-512: the accumulator start
+//! `−128 · Σ code_b` is added (giving the same exact integer `D` as the VNNI
+//! pass), and `|a|² + (|b|² + (D · (−2 · step_b)) · step_a)` is rounded in
+//! the same order, so every value, and hence the error bound, is the VNNI
+//! pass's bit for bit.
+//!
+//! Dimensions above 64 take several `tdpbusd` per block (chunks of 64 code
+//! bytes, then a shorter last chunk with its own tiles). Tiles are per-thread
+//! state: a pass configures them on entry and releases them on exit
+//! ([`TileConfig`]), so passes on any number of threads are independent.
+//!
+//! Used only where the CPU reports AMX-TILE and AMX-INT8, the OS enables the
+//! tile state (XCR0) and grants it to the process (`arch_prctl`), palette 1
+//! has the usual 8 tiles of 16 × 64 bytes, and a probe multiplication gives
+//! the expected integers ([`usable`]); Linux on x86-64 only.
+
+use std::arch::asm;
+use std::sync::OnceLock;
+
+use super::super::TC;
+use super::{GROUP, NB, Panels, TR, TileBuf, Tiles};
+
+/// Code bytes per `tdpbusd` chunk (a full tile row).
+const CHUNK: usize = 64;
+
+/// Row bytes of the tile buffer (`TC` f32), the stride of the stores.
+const BUF_STRIDE: usize = TC * 4;
+
+/// Rows of the lower block of a tile of the pass.
+const LOW: usize = TR - NB;
+
+/// The tile numbers: accumulators, full chunks, the last chunk.
+/// `C_HI`/`C_LO`: 16 and 8 rows × 16 i32; `A_*`: 16 and 8 rows of `a`; `B`:
+/// the panel's code rows.
+const C_HI: u8 = 0;
+const C_LO: u8 = 1;
+const A_HI: u8 = 2;
+const A_LO: u8 = 3;
+const B: u8 = 4;
+const A_HI_REST: u8 = 5;
+const A_LO_REST: u8 = 6;
+const B_REST: u8 = 7;
+
+/// Whether the AMX pass can run in this process (probed once).
+pub(crate) fn usable() -> bool {
+    static USABLE: OnceLock<bool> = OnceLock::new();
+    *USABLE.get_or_init(probe)
+}
+
+/// The CPUID, XCR0 and `arch_prctl` checks, then one small multiplication
+/// checked against plain integer sums.
+fn probe() -> bool {
+    use std::arch::x86_64::{__cpuid, __cpuid_count, _xgetbv};
+    if !super::available() || !cfg!(target_os = "linux") {
+        return false;
+    }
+    let max_leaf = __cpuid(0).eax;
+    if max_leaf < 0x1d {
+        return false;
+    }
+    let (leaf1, leaf7) = (__cpuid(1), __cpuid_count(7, 0));
+    let osxsave = leaf1.ecx & (1 << 27) != 0;
+    let (tile, int8) = (leaf7.edx & (1 << 24) != 0, leaf7.edx & (1 << 25) != 0);
+    if !(osxsave && tile && int8) {
+        return false;
+    }
+    // SAFETY: OSXSAVE is set, so XGETBV is enabled.
+    let xcr0 = unsafe { _xgetbv(0) };
+    if xcr0 & (3 << 17) != 3 << 17 {
+        return false;
+    }
+    // Palette 1: 8 tiles of 1 KiB, 64 bytes × 16 rows.
+    // Leaf 0x1d exists (max_leaf checked above).
+    let (palettes, p1) = (__cpuid_count(0x1d, 0), __cpuid_count(0x1d, 1));
+    if palettes.eax < 1
+        || p1.eax >> 16 != 1024
+        || p1.ebx & 0xffff != 64
+        || p1.ebx >> 16 < 8
+        || p1.ecx & 0xffff < 16
+    {
+        return false;
+    }
+    if !request_tile_data() {
+        return false;
+    }
+    probe_product()
+}
+
+/// Asks Linux for the tile data state: `arch_prctl(ARCH_REQ_XCOMP_PERM,
+/// XFEATURE_XTILEDATA)`; true on success.
+fn request_tile_data() -> bool {
+    const ARCH_PRCTL: i64 = 158;
+    const ARCH_REQ_XCOMP_PERM: i64 = 0x1023;
+    const XFEATURE_XTILEDATA: i64 = 18;
+    let ret: i64;
+    // SAFETY: the arch_prctl system call with two integer arguments; it
+    // reads and writes no memory of ours, and the kernel clobbers only rcx
+    // and r11 (declared) besides the result in rax.
+    unsafe {
+        asm!(
+            "syscall",
+            inlateout("rax") ARCH_PRCTL => ret,
+            in("rdi") ARCH_REQ_XCOMP_PERM,
+            in("rsi") XFEATURE_XTILEDATA,
+            lateout("rcx") _,
+            lateout("r11") _,
+            options(nostack),
+        );
+    }
+    ret == 0
+}
+
+/// One 24-row tile of one panel with 40 code bytes (a full-chunk-free, last
+/// chunk only shape) and one with 80 (one full chunk and a last one),
+/// against the plain sums.
+fn probe_product() -> bool {
+    [10usize, 20].into_iter().all(|groups| {
+        let k = groups * GROUP;
+        let a: Vec<u8> = (0..TR * k).map(|i| (i * 37 % 256) as u8).collect();
+        let b: Vec<u8> = (0..groups * NB * GROUP)
+            .map(|i| (i * 53 % 256) as u8)
+            .collect();
+        let mut buf: TileBuf = [[0.0; TC]; TR];
+        let config = TileConfig::new(groups);
+        // SAFETY: AMX-TILE is present and granted (checked by `probe`
+        // before this runs).
+        let tiles = unsafe { config.load_unchecked() };
+        // SAFETY: `a` holds TR rows of k bytes, `b` one panel of `groups`
+        // rows of 64 bytes, `buf` TR rows of TC ≥ NB values; the tiles are
+        // configured for `groups`.
+        unsafe { block_dots(&config, a.as_ptr(), b.as_ptr(), TR, &mut buf, 0) };
+        drop(tiles);
+        (0..TR).all(|r| {
+            (0..NB).all(|c| {
+                let want: i32 = (0..k)
+                    .map(|t| {
+                        let bt = b[(t / GROUP) * NB * GROUP + c * GROUP + t % GROUP] as i8;
+                        i32::from(a[r * k + t]) * i32::from(bt)
+                    })
+                    .sum();
+                buf[r][c].to_bits() as i32 == want
+            })
+        })
+    })
+}
+
+/// The rows of `a`'s codes (`a` built `unsigned`), each `groups · 4` bytes
+/// contiguous, rows padded with zeros to whole tiles of `TR` (the lower
+/// block of the last tile loads them; their sums are never read).
+pub(crate) fn by_row(a: &Panels) -> Vec<u8> {
+    let k = a.groups * GROUP;
+    let mut out = vec![0u8; a.rows.div_ceil(TR) * TR * k];
+    for (i, row) in out.chunks_exact_mut(k).take(a.rows).enumerate() {
+        let codes = a.row_codes(i);
+        for (g, word) in row.chunks_exact_mut(GROUP).enumerate() {
+            word.copy_from_slice(&codes[g * NB * GROUP..g * NB * GROUP + GROUP]);
+        }
+    }
+    out
+}
+
+/// A palette-1 tile configuration for rows of `groups` groups of four code
+/// bytes: the full chunks' tiles and the last chunk's (absent when it would
+/// be empty). Loaded for the lifetime of the value ([`TileConfig::load`]).
+#[repr(C, align(64))]
+pub(crate) struct TileConfig {
+    bytes: [u8; 64],
+    full: usize,
+    rest: usize,
+}
+
+impl TileConfig {
+    pub(crate) fn new(groups: usize) -> Self {
+        let (full, rest) = (groups * GROUP / CHUNK, groups * GROUP % CHUNK);
+        let mut bytes = [0u8; 64];
+        bytes[0] = 1;
+        let mut set = |tile: u8, rows: usize, colsb: usize| {
+            let t = usize::from(tile);
+            bytes[16 + 2 * t..18 + 2 * t].copy_from_slice(&(colsb as u16).to_le_bytes());
+            bytes[48 + t] = rows as u8;
+        };
+        set(C_HI, NB, NB * 4);
+        set(C_LO, LOW, NB * 4);
+        if full > 0 {
+            set(A_HI, NB, CHUNK);
+            set(A_LO, LOW, CHUNK);
+            set(B, CHUNK / GROUP, NB * GROUP);
+        }
+        if rest > 0 {
+            set(A_HI_REST, NB, rest);
+            set(A_LO_REST, LOW, rest);
+            set(B_REST, rest / GROUP, NB * GROUP);
+        }
+        Self { bytes, full, rest }
+    }
+
+    /// Configures this thread's tiles until the guard drops (`tilerelease`,
+    /// also on unwinding). Only where [`usable`].
+    pub(crate) fn load(&self) -> Loaded<'_> {
+        assert!(usable(), "AMX tiles configured where the probe failed");
+        // SAFETY: `usable` checked just above.
+        unsafe { self.load_unchecked() }
+    }
+
+    /// [`TileConfig::load`] without the check.
+    ///
+    /// # Safety
+    /// AMX-TILE is present, enabled by the OS and granted to the process.
+    unsafe fn load_unchecked(&self) -> Loaded<'_> {
+        // SAFETY: AMX-TILE is usable (the caller's promise); the 64 bytes
+        // are a valid palette-1 configuration (rows ≤ 16, colsb ≤ 64,
+        // reserved bytes zero).
+        unsafe { asm!("ldtilecfg [{}]", in(reg) self.bytes.as_ptr(), options(nostack)) };
+        Loaded(self)
+    }
+}
+
+/// Tiles configured by a [`TileConfig`]; released on drop.
+pub(crate) struct Loaded<'c>(&'c TileConfig);
+
+impl Drop for Loaded<'_> {
+    fn drop(&mut self) {
+        // SAFETY: AMX-TILE is usable (checked when loading); tilerelease
+        // only resets the tile state.
+        unsafe { asm!("tilerelease", options(nostack)) };
+    }
+}
+
+/// Loads tile `$t` with rows of `$stride` bytes from `$ptr`.
+macro_rules! tileload {
+    ($t:literal, $ptr:expr, $stride:expr) => {
+        asm!(
+            concat!("tileloadd tmm", $t, ", [{p} + {s}*1]"),
+            p = in(reg) $ptr,
+            s = in(reg) $stride,
+            options(nostack),
+        )
+    };
+}
+
+/// The raw `tdpbusd` sums of rows `0 .. live` (at most `TR`) of `a` (row
+/// stride `groups · 4` bytes) with the 16 columns of the panel at `b`,
+/// stored as i32 bits into `out[r][col0 ..]`; rows past 16 only when
+/// `live > 16`.
+///
+/// # Safety
+/// The tiles are configured by `config` on this thread; `a` points to at
+/// least `TR` rows (`live ≤ 16`: 16 rows) of `config`'s row bytes, `b` to a
+/// panel of `groups` rows of 64 bytes, `col0 + NB ≤ TC`.
+#[inline(always)]
+unsafe fn block_dots(
+    config: &TileConfig,
+    a: *const u8,
+    b: *const u8,
+    live: usize,
+    out: &mut TileBuf,
+    col0: usize,
+) {
+    let stride = config.full * CHUNK + config.rest;
+    let (a_lo, lower) = (a.wrapping_add(NB * stride), live > NB);
+    let out_hi = out[0].as_mut_ptr().wrapping_add(col0);
+    let out_lo = out[NB].as_mut_ptr().wrapping_add(col0);
+    // SAFETY: (for the caller's shapes) every load reads its tile's rows ×
+    // colsb bytes inside `a` (chunk `c` at byte c · 64 of each row) or the
+    // panel (chunk `c` at its group 16c); the stores write 16 and 8 rows of
+    // 64 bytes at column col0 of the buffer's rows 0 and 16.
+    unsafe {
+        asm!("tilezero tmm0", options(nostack));
+        if lower {
+            asm!("tilezero tmm1", options(nostack));
+        }
+        for c in 0..config.full {
+            let (ac, bc) = (c * CHUNK, c * CHUNK * NB);
+            tileload!("4", b.add(bc), NB * GROUP);
+            tileload!("2", a.add(ac), stride);
+            asm!("tdpbusd tmm0, tmm2, tmm4", options(nostack));
+            if lower {
+                tileload!("3", a_lo.add(ac), stride);
+                asm!("tdpbusd tmm1, tmm3, tmm4", options(nostack));
+            }
+        }
+        if config.rest > 0 {
+            let (ac, bc) = (config.full * CHUNK, config.full * CHUNK * NB);
+            tileload!("7", b.add(bc), NB * GROUP);
+            tileload!("5", a.add(ac), stride);
+            asm!("tdpbusd tmm0, tmm5, tmm7", options(nostack));
+            if lower {
+                tileload!("6", a_lo.add(ac), stride);
+                asm!("tdpbusd tmm1, tmm6, tmm7", options(nostack));
+            }
+        }
+        asm!(
+            "tilestored [{p} + {s}*1], tmm0",
+            p = in(reg) out_hi,
+            s = in(reg) BUF_STRIDE,
+            options(nostack),
+        );
+        if lower {
+            asm!(
+                "tilestored [{p} + {s}*1], tmm1",
+                p = in(reg) out_lo,
+                s = in(reg) BUF_STRIDE,
+                options(nostack),
+            );
+        }
+    }
+}
+
+/// The AMX tiles for [`super::pass_core`]; the tiles must be configured by
+/// `config` on the calling thread for as long as it fills.
+pub(crate) struct AmxTiles<'a> {
+    /// The unsigned side and its rows ([`by_row`]).
+    pub(crate) a: &'a Panels,
+    pub(crate) a_rows: &'a [u8],
+    pub(crate) b: &'a Panels,
+    pub(crate) config: &'a Loaded<'a>,
+}
+
+impl Tiles for AmxTiles<'_> {
+    #[inline(always)]
+    fn rows(&self) -> usize {
+        self.a.rows
+    }
+
+    #[inline(always)]
+    fn panels(&self) -> usize {
+        self.b.panels
+    }
+
+    #[inline(always)]
+    fn fill(&mut self, r0: usize, live: usize, p0: usize, np: usize, buf: &mut TileBuf) {
+        let (a, b, config) = (self.a, self.b, self.config.0);
+        let k = a.groups * GROUP;
+        let panel_len = b.groups * NB * GROUP;
+        assert!(
+            self.a_rows.len() >= (r0 + TR) * k
+                && b.data.len() >= (p0 + np) * panel_len
+                && np * NB <= TC
+                && live <= TR
+                && config.full * CHUNK + config.rest == k
+                && b.groups == a.groups,
+            "AMX tile shapes"
+        );
+        for q in 0..np {
+            // SAFETY: the tiles are configured by `config` for these rows
+            // (its row bytes are `k`, checked above) as long as `self.config`
+            // lives; rows r0 .. r0 + TR of `a_rows` and panel p0 + q exist
+            // (checked above), and q · NB + NB ≤ TC.
+            unsafe {
+                block_dots(
+                    config,
+                    self.a_rows.as_ptr().add(r0 * k),
+                    b.data.as_ptr().add((p0 + q) * panel_len),
+                    live,
+                    buf,
+                    q * NB,
+                );
+            }
+        }
+        // SAFETY: `AmxTiles` is only built where AMX is usable, which
+        // requires AVX-512F (`super::available`).
+        unsafe { finish(a, b, r0, live, p0, np, buf) };
+    }
+}
+
+/// Turns the raw sums in `buf` (rows `0 .. live`, panels `0 .. np`) into
+/// the VNNI pass's approximate squared distances, in place: `D = sum +
+/// init_b`, then the same f32 steps in the same order.
+#[target_feature(enable = "avx512f")]
+fn finish(a: &Panels, b: &Panels, r0: usize, live: usize, p0: usize, np: usize, buf: &mut TileBuf) {
+    use std::arch::x86_64::*;
+    let cols = p0 * NB..(p0 + np) * NB;
+    let (init, scale, nb) = (
+        &b.init[cols.clone()],
+        &b.scale[cols.clone()],
+        &b.norm_sq[cols],
+    );
+    let rows = r0..r0 + live;
+    let (steps, na) = (&a.step[rows.clone()], &a.norm_sq[rows]);
+    for q in 0..np {
+        let at = q * NB;
+        // SAFETY: `init`, `scale` and `nb` hold np · NB values, and every
+        // row of `buf` TC ≥ np · NB.
+        unsafe {
+            let iv = _mm512_loadu_si512(init.as_ptr().add(at).cast());
+            let sv = _mm512_loadu_ps(scale.as_ptr().add(at));
+            let nv = _mm512_loadu_ps(nb.as_ptr().add(at));
+            for (row, (&h, &n)) in buf.iter_mut().zip(steps.iter().zip(na)) {
+                let o = row.as_mut_ptr().add(at);
+                let dot = _mm512_add_epi32(_mm512_loadu_si512(o.cast()), iv);
+                let t = _mm512_mul_ps(_mm512_cvtepi32_ps(dot), sv);
+                let d = _mm512_add_ps(_mm512_fmadd_ps(t, _mm512_set1_ps(h), nv), _mm512_set1_ps(n));
+                _mm512_storeu_ps(o, d);
+            }
+        }
+    }
+}
