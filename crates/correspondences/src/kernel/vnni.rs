@@ -487,7 +487,8 @@ fn approximate_vnni(a: &[f32], b: &[f32], dim: usize, engine: Engine) -> Option<
 pub(crate) struct Prepared {
     unsigned: Panels,
     signed: Panels,
-    /// [`amx::by_row`] of `unsigned`; empty where AMX is not usable.
+    /// [`amx::by_row`] of `unsigned`; empty where AMX is not usable or
+    /// does not take rows of this length.
     unsigned_rows: Vec<u8>,
 }
 
@@ -505,7 +506,7 @@ impl Prepared {
         }
         let mut unsigned = signed.clone();
         unsigned.data.iter_mut().for_each(|x| *x ^= 0x80);
-        let unsigned_rows = if amx::usable() {
+        let unsigned_rows = if amx::usable() && amx::fits(unsigned.groups) {
             amx::by_row(&unsigned)
         } else {
             Vec::new()
@@ -613,11 +614,16 @@ fn approximate_panels<'p>(
     }
     let mut rows = vec![EMPTY_ROW; pa.rows];
     let mut cols = ColTops::new(pb.rows);
-    match engine {
-        Engine::Vnni => {
+    // AMX only for the row lengths it takes (`amx::fits`), else VNNI.
+    let config = match engine {
+        Engine::Amx => amx::TileConfig::new(pa.groups),
+        Engine::Vnni => None,
+    };
+    match config {
+        None => {
             pass_core::<_, Avx512>(&mut QuantTiles { a: pa, b: pb }, &mut rows, &mut cols);
         }
-        Engine::Amx => {
+        Some(config) => {
             let made;
             let a_rows = match a_rows {
                 Some(r) => r,
@@ -626,7 +632,6 @@ fn approximate_panels<'p>(
                     &made
                 }
             };
-            let config = amx::TileConfig::new(pa.groups);
             let loaded = config.load();
             let mut tiles = amx::AmxTiles {
                 a: pa,
@@ -747,7 +752,7 @@ mod tests {
     /// Every tile of the AMX pass, as [`all_tiles`] does for VNNI.
     fn all_tiles_amx(pa: &Panels, pb: &Panels) -> Vec<Vec<f32>> {
         let a_rows = amx::by_row(pa);
-        let config = amx::TileConfig::new(pa.groups);
+        let config = amx::TileConfig::new(pa.groups).expect("amx_cases fit");
         let loaded = config.load();
         let mut tiles = amx::AmxTiles {
             a: pa,
@@ -784,7 +789,7 @@ mod tests {
             (32, 5, 20),
             (32, 19, 33),
             (32, 77, 130),
-            (100, 30, 40),
+            (256, 30, 40),
             (64, 25, 17),
             (13, 49, 3),
         ] {

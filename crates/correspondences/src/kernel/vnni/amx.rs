@@ -9,20 +9,27 @@
 //! row per group of four dimensions), so they load as they are; `a` needs its
 //! codes row by row ([`by_row`]: each row's bytes contiguous, rows padded to
 //! whole tiles of `TR`). A tile of the pass (`TR = 24` rows × up to `TP`
-//! panels) is one block of 16 rows and one of 8 per panel: for 32-d rows
-//! that is one tile load of `b` and two `tdpbusd` per panel, where VNNI
-//! needs 8 `vpdpbusd` (and 8 broadcasts) per 16 distances. The sums are
-//! stored (`tilestored`) straight into the tile buffer as i32, then
-//! converted in place with AVX-512: the accumulator start
-//! `−128 · Σ code_b` is added (giving the same exact integer `D` as the VNNI
-//! pass), and `|a|² + (|b|² + (D · (−2 · step_b)) · step_a)` is rounded in
-//! the same order, so every value, and hence the error bound, is the VNNI
-//! pass's bit for bit.
+//! panels) is one block of 16 rows and one of 8 per panel, two panels at a
+//! time ([`pair_dots`], two sets of accumulators so one panel's products
+//! need not wait for the other's stores). For 32-d rows a panel costs one
+//! tile load of `b`, two `tdpbusd` and two stores (the rows of `a` stay
+//! loaded across the tile), where VNNI needs 8 `vpdpbusd` and 8 broadcasts
+//! per 16 distances. The sums are stored (`tilestored`) straight into the
+//! tile buffer, then converted in place with AVX-512 ([`finish`]): the
+//! columns' `−128 · Σ code_b` is added, giving the same exact integer `D`
+//! as the VNNI pass, and `|a|² + (|b|² + (D · (−2 · step_b)) · step_a)` is
+//! rounded in the same order, so every value, and hence the error bound, is
+//! the VNNI pass's bit for bit. (Starting the accumulators at those values
+//! with a stride-0 tile load instead measured slower than `tilezero` and
+//! the add; the stores, about 2.7 cycles per 64-byte row here, cost more
+//! than the products.)
 //!
-//! Dimensions above 64 take several `tdpbusd` per block (chunks of 64 code
-//! bytes, then a shorter last chunk with its own tiles). Tiles are per-thread
-//! state: a pass configures them on entry and releases them on exit
-//! ([`TileConfig`]), so passes on any number of threads are independent.
+//! Rows of more than 64 code bytes take one `tdpbusd` per chunk of 64; one
+//! tile shape serves every chunk, so AMX takes rows of at most 64 code bytes
+//! or of a multiple of 64 ([`fits`]: dimensions up to 64, 128, 192, …);
+//! other dimensions run on VNNI. Tiles are per-thread state: a pass
+//! configures them on entry and releases them on exit ([`Loaded`]), so
+//! passes on any number of threads are independent.
 //!
 //! Used only where the CPU reports AMX-TILE and AMX-INT8, the OS enables the
 //! tile state (XCR0) and grants it to the process (`arch_prctl`), palette 1
@@ -44,17 +51,16 @@ const BUF_STRIDE: usize = TC * 4;
 /// Rows of the lower block of a tile of the pass.
 const LOW: usize = TR - NB;
 
-/// The tile numbers: accumulators, full chunks, the last chunk.
-/// `C_HI`/`C_LO`: 16 and 8 rows × 16 i32; `A_*`: 16 and 8 rows of `a`; `B`:
-/// the panel's code rows.
+/// The tiles: accumulators (16 and 8 rows × 16 i32) of an even and an odd
+/// panel, the rows of `a` (16 and 8), the two panels' code rows.
 const C_HI: u8 = 0;
 const C_LO: u8 = 1;
-const A_HI: u8 = 2;
-const A_LO: u8 = 3;
-const B: u8 = 4;
-const A_HI_REST: u8 = 5;
-const A_LO_REST: u8 = 6;
-const B_REST: u8 = 7;
+const C_HI_ODD: u8 = 2;
+const C_LO_ODD: u8 = 3;
+const A_HI: u8 = 4;
+const A_LO: u8 = 5;
+const B_EVEN: u8 = 6;
+const B_ODD: u8 = 7;
 
 /// Whether the AMX pass can run in this process (probed once).
 pub(crate) fn usable() -> bool {
@@ -125,35 +131,51 @@ fn request_tile_data() -> bool {
     ret == 0
 }
 
-/// One 24-row tile of one panel with 40 code bytes (a full-chunk-free, last
-/// chunk only shape) and one with 80 (one full chunk and a last one),
-/// against the plain sums.
+/// Two panels × 24 rows in one chunk (8 groups, as for 32-d rows) and in
+/// two (32 groups), against the plain sums.
 fn probe_product() -> bool {
-    [10usize, 20].into_iter().all(|groups| {
+    [8usize, 32].into_iter().all(|groups| {
         let k = groups * GROUP;
         let a: Vec<u8> = (0..TR * k).map(|i| (i * 37 % 256) as u8).collect();
-        let b: Vec<u8> = (0..groups * NB * GROUP)
+        let b: Vec<u8> = (0..2 * groups * NB * GROUP)
             .map(|i| (i * 53 % 256) as u8)
             .collect();
         let mut buf: TileBuf = [[0.0; TC]; TR];
-        let config = TileConfig::new(groups);
+        let config = TileConfig::new(groups).expect("whole chunks");
         // SAFETY: AMX-TILE is present and granted (checked by `probe`
         // before this runs).
         let tiles = unsafe { config.load_unchecked() };
-        // SAFETY: `a` holds TR rows of k bytes, `b` one panel of `groups`
-        // rows of 64 bytes, `buf` TR rows of TC ≥ NB values; the tiles are
-        // configured for `groups`.
-        unsafe { block_dots(&config, a.as_ptr(), b.as_ptr(), TR, &mut buf, 0) };
+        let panel = |q: usize| Panel {
+            codes: b[q * groups * NB * GROUP..].as_ptr(),
+        };
+        // SAFETY: `a` holds TR rows of k bytes, `b` two panels of `groups`
+        // rows of 64 bytes, `buf` TR rows of TC
+        // ≥ 2 · NB values; the tiles are configured for `groups`.
+        unsafe {
+            if config.chunks == 1 {
+                load_rows(&config, a.as_ptr(), 0, true);
+            }
+            pair_dots(
+                &config,
+                a.as_ptr(),
+                panel(0),
+                Some(panel(1)),
+                true,
+                &mut buf,
+                0,
+            );
+        }
         drop(tiles);
         (0..TR).all(|r| {
-            (0..NB).all(|c| {
-                let want: i32 = (0..k)
+            (0..2 * NB).all(|j| {
+                let (q, c) = (j / NB, j % NB);
+                let dot: i32 = (0..k)
                     .map(|t| {
-                        let bt = b[(t / GROUP) * NB * GROUP + c * GROUP + t % GROUP] as i8;
-                        i32::from(a[r * k + t]) * i32::from(bt)
+                        let at = (q * groups + t / GROUP) * NB * GROUP + c * GROUP + t % GROUP;
+                        i32::from(a[r * k + t]) * i32::from(b[at] as i8)
                     })
                     .sum();
-                buf[r][c].to_bits() as i32 == want
+                buf[r][j].to_bits() as i32 == dot
             })
         })
     })
@@ -174,19 +196,31 @@ pub(crate) fn by_row(a: &Panels) -> Vec<u8> {
     out
 }
 
+/// Whether the AMX pass takes rows of `groups` groups of four code bytes:
+/// one chunk of at most 64 bytes, or whole chunks of 64 (one tile shape
+/// for every chunk).
+pub(crate) fn fits(groups: usize) -> bool {
+    groups * GROUP <= CHUNK || (groups * GROUP).is_multiple_of(CHUNK)
+}
+
 /// A palette-1 tile configuration for rows of `groups` groups of four code
-/// bytes: the full chunks' tiles and the last chunk's (absent when it would
-/// be empty). Loaded for the lifetime of the value ([`TileConfig::load`]).
+/// bytes (taken in `chunks` chunks of `chunk` bytes), loaded for the
+/// lifetime of a [`Loaded`] guard ([`TileConfig::load`]).
 #[repr(C, align(64))]
 pub(crate) struct TileConfig {
     bytes: [u8; 64],
-    full: usize,
-    rest: usize,
+    chunk: usize,
+    chunks: usize,
 }
 
 impl TileConfig {
-    pub(crate) fn new(groups: usize) -> Self {
-        let (full, rest) = (groups * GROUP / CHUNK, groups * GROUP % CHUNK);
+    /// `None` unless [`fits`]`(groups)`.
+    pub(crate) fn new(groups: usize) -> Option<Self> {
+        if groups == 0 || !fits(groups) {
+            return None;
+        }
+        let k = groups * GROUP;
+        let chunk = k.min(CHUNK);
         let mut bytes = [0u8; 64];
         bytes[0] = 1;
         let mut set = |tile: u8, rows: usize, colsb: usize| {
@@ -194,19 +228,19 @@ impl TileConfig {
             bytes[16 + 2 * t..18 + 2 * t].copy_from_slice(&(colsb as u16).to_le_bytes());
             bytes[48 + t] = rows as u8;
         };
-        set(C_HI, NB, NB * 4);
-        set(C_LO, LOW, NB * 4);
-        if full > 0 {
-            set(A_HI, NB, CHUNK);
-            set(A_LO, LOW, CHUNK);
-            set(B, CHUNK / GROUP, NB * GROUP);
+        for (hi, lo) in [(C_HI, C_LO), (C_HI_ODD, C_LO_ODD)] {
+            set(hi, NB, NB * 4);
+            set(lo, LOW, NB * 4);
         }
-        if rest > 0 {
-            set(A_HI_REST, NB, rest);
-            set(A_LO_REST, LOW, rest);
-            set(B_REST, rest / GROUP, NB * GROUP);
-        }
-        Self { bytes, full, rest }
+        set(A_HI, NB, chunk);
+        set(A_LO, LOW, chunk);
+        set(B_EVEN, chunk / GROUP, NB * GROUP);
+        set(B_ODD, chunk / GROUP, NB * GROUP);
+        Some(Self {
+            bytes,
+            chunk,
+            chunks: k / chunk,
+        })
     }
 
     /// Configures this thread's tiles until the guard drops (`tilerelease`,
@@ -253,70 +287,108 @@ macro_rules! tileload {
     };
 }
 
-/// The raw `tdpbusd` sums of rows `0 .. live` (at most `TR`) of `a` (row
-/// stride `groups · 4` bytes) with the 16 columns of the panel at `b`,
-/// stored as i32 bits into `out[r][col0 ..]`; rows past 16 only when
-/// `live > 16`.
+/// Stores tile `$t` to the tile buffer's rows from `$ptr`.
+macro_rules! tilestore {
+    ($t:literal, $ptr:expr) => {
+        asm!(
+            concat!("tilestored [{p} + {s}*1], tmm", $t),
+            p = in(reg) $ptr,
+            s = in(reg) BUF_STRIDE,
+            options(nostack),
+        )
+    };
+}
+
+/// One panel of `b` for [`pair_dots`]: its `groups` code rows of 64 bytes.
+#[derive(Clone, Copy)]
+struct Panel {
+    codes: *const u8,
+}
+
+/// Loads the rows of `a` at `a` (row stride `chunk · chunks` bytes), chunk
+/// `c`: 16 rows, and 8 more when `lower`.
 ///
 /// # Safety
 /// The tiles are configured by `config` on this thread; `a` points to at
-/// least `TR` rows (`live ≤ 16`: 16 rows) of `config`'s row bytes, `b` to a
-/// panel of `groups` rows of 64 bytes, `col0 + NB ≤ TC`.
+/// least 16 (`lower`: 24) rows.
 #[inline(always)]
-unsafe fn block_dots(
+unsafe fn load_rows(config: &TileConfig, a: *const u8, c: usize, lower: bool) {
+    let stride = config.chunk * config.chunks;
+    // SAFETY: (the caller's shapes) 16 or 24 rows of `chunk` bytes from
+    // byte c · chunk of row 0, inside the rows.
+    unsafe {
+        tileload!("4", a.add(c * config.chunk), stride);
+        if lower {
+            tileload!("5", a.add(NB * stride + c * config.chunk), stride);
+        }
+    }
+}
+
+/// The sums `Σ (code_a + 128) · code_b` (as i32 bits) of rows `0 .. 16`
+/// (`lower`: `0 .. 24`) of `a` with the 16 columns of `even` (and of `odd`
+/// when given), stored into `out[r][col0 ..]` (and `out[r][col0 + 16 ..]`).
+/// With one chunk, the rows of `a` must be loaded already ([`load_rows`]);
+/// with several they are loaded here, chunk by chunk. Two panels at a time
+/// give two independent sets of accumulators.
+///
+/// # Safety
+/// The tiles are configured by `config` on this thread; `a` points to at
+/// least `TR` rows of `chunk · chunks` bytes, each panel to `chunks · chunk
+/// / 4` code rows of 64 bytes; `col0 + 32 ≤ TC` (`+ 16`
+/// without `odd`).
+#[inline(always)]
+unsafe fn pair_dots(
     config: &TileConfig,
     a: *const u8,
-    b: *const u8,
-    live: usize,
+    even: Panel,
+    odd: Option<Panel>,
+    lower: bool,
     out: &mut TileBuf,
     col0: usize,
 ) {
-    let stride = config.full * CHUNK + config.rest;
-    let (a_lo, lower) = (a.wrapping_add(NB * stride), live > NB);
     let out_hi = out[0].as_mut_ptr().wrapping_add(col0);
     let out_lo = out[NB].as_mut_ptr().wrapping_add(col0);
-    // SAFETY: (for the caller's shapes) every load reads its tile's rows ×
-    // colsb bytes inside `a` (chunk `c` at byte c · 64 of each row) or the
-    // panel (chunk `c` at its group 16c); the stores write 16 and 8 rows of
-    // 64 bytes at column col0 of the buffer's rows 0 and 16.
+    let panel_step = config.chunk * NB;
+    // SAFETY: (the caller's shapes) the loads read chunk `c` of each
+    // panel's code rows (rows 16c ..); the stores write 16 and 8 rows of 64 bytes at
+    // columns col0 and col0 + 16 of the buffer's rows 0 and 16.
     unsafe {
         asm!("tilezero tmm0", options(nostack));
         if lower {
             asm!("tilezero tmm1", options(nostack));
         }
-        for c in 0..config.full {
-            let (ac, bc) = (c * CHUNK, c * CHUNK * NB);
-            tileload!("4", b.add(bc), NB * GROUP);
-            tileload!("2", a.add(ac), stride);
-            asm!("tdpbusd tmm0, tmm2, tmm4", options(nostack));
+        if odd.is_some() {
+            asm!("tilezero tmm2", options(nostack));
             if lower {
-                tileload!("3", a_lo.add(ac), stride);
-                asm!("tdpbusd tmm1, tmm3, tmm4", options(nostack));
+                asm!("tilezero tmm3", options(nostack));
             }
         }
-        if config.rest > 0 {
-            let (ac, bc) = (config.full * CHUNK, config.full * CHUNK * NB);
-            tileload!("7", b.add(bc), NB * GROUP);
-            tileload!("5", a.add(ac), stride);
-            asm!("tdpbusd tmm0, tmm5, tmm7", options(nostack));
+        for c in 0..config.chunks {
+            if config.chunks > 1 {
+                load_rows(config, a, c, lower);
+            }
+            tileload!("6", even.codes.add(c * panel_step), NB * GROUP);
+            asm!("tdpbusd tmm0, tmm4, tmm6", options(nostack));
             if lower {
-                tileload!("6", a_lo.add(ac), stride);
-                asm!("tdpbusd tmm1, tmm6, tmm7", options(nostack));
+                asm!("tdpbusd tmm1, tmm5, tmm6", options(nostack));
+            }
+            if let Some(odd) = odd {
+                tileload!("7", odd.codes.add(c * panel_step), NB * GROUP);
+                asm!("tdpbusd tmm2, tmm4, tmm7", options(nostack));
+                if lower {
+                    asm!("tdpbusd tmm3, tmm5, tmm7", options(nostack));
+                }
             }
         }
-        asm!(
-            "tilestored [{p} + {s}*1], tmm0",
-            p = in(reg) out_hi,
-            s = in(reg) BUF_STRIDE,
-            options(nostack),
-        );
+        tilestore!("0", out_hi);
         if lower {
-            asm!(
-                "tilestored [{p} + {s}*1], tmm1",
-                p = in(reg) out_lo,
-                s = in(reg) BUF_STRIDE,
-                options(nostack),
-            );
+            tilestore!("1", out_lo);
+        }
+        if odd.is_some() {
+            tilestore!("2", out_hi.add(NB));
+            if lower {
+                tilestore!("3", out_lo.add(NB));
+            }
         }
     }
 }
@@ -352,24 +424,27 @@ impl Tiles for AmxTiles<'_> {
                 && b.data.len() >= (p0 + np) * panel_len
                 && np * NB <= TC
                 && live <= TR
-                && config.full * CHUNK + config.rest == k
+                && config.chunk * config.chunks == k
                 && b.groups == a.groups,
             "AMX tile shapes"
         );
-        for q in 0..np {
-            // SAFETY: the tiles are configured by `config` for these rows
-            // (its row bytes are `k`, checked above) as long as `self.config`
-            // lives; rows r0 .. r0 + TR of `a_rows` and panel p0 + q exist
-            // (checked above), and q · NB + NB ≤ TC.
-            unsafe {
-                block_dots(
-                    config,
-                    self.a_rows.as_ptr().add(r0 * k),
-                    b.data.as_ptr().add((p0 + q) * panel_len),
-                    live,
-                    buf,
-                    q * NB,
-                );
+        let panel = |p: usize| Panel {
+            // In bounds: p < p0 + np (checked above).
+            codes: b.data[p * panel_len..].as_ptr(),
+        };
+        let rows = self.a_rows[r0 * k..].as_ptr();
+        let lower = live > NB;
+        // SAFETY: the tiles are configured by `config` for rows of `k`
+        // bytes (checked above) as long as `self.config` lives; rows r0 ..
+        // r0 + TR of `a_rows`, panels p0 .. p0 + np and their starts exist
+        // (checked above), and np · NB ≤ TC.
+        unsafe {
+            if config.chunks == 1 {
+                load_rows(config, rows, 0, lower);
+            }
+            for q in (0..np).step_by(2) {
+                let odd = (q + 1 < np).then(|| panel(p0 + q + 1));
+                pair_dots(config, rows, panel(p0 + q), odd, lower, buf, q * NB);
             }
         }
         // SAFETY: `AmxTiles` is only built where AMX is usable, which
@@ -378,9 +453,9 @@ impl Tiles for AmxTiles<'_> {
     }
 }
 
-/// Turns the raw sums in `buf` (rows `0 .. live`, panels `0 .. np`) into
-/// the VNNI pass's approximate squared distances, in place: `D = sum +
-/// init_b`, then the same f32 steps in the same order.
+/// Turns the sums in `buf` (rows `0 .. live`, panels `0 .. np`) into the
+/// VNNI pass's approximate squared distances, in place: `D = sum + init_b`
+/// (`−128 · Σ code_b`), then the same f32 steps in the same order.
 #[target_feature(enable = "avx512f")]
 fn finish(a: &Panels, b: &Panels, r0: usize, live: usize, p0: usize, np: usize, buf: &mut TileBuf) {
     use std::arch::x86_64::*;
