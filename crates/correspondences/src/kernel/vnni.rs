@@ -820,9 +820,8 @@ mod tests {
         }
     }
 
-    /// `by_row` holds row `i`'s codes (plus 128) at `i · 4 · groups`, code
-    /// 0 (128) past `dim`, zero bytes past the rows, up to whole tiles of
-    /// rows.
+    /// `by_row` holds row `i`'s codes (i8 bits) at `i · 4 · groups`, zero
+    /// past `dim` and past the rows, up to whole tiles of rows.
     #[test]
     fn by_row_holds_the_plain_codes() {
         if !available() {
@@ -836,9 +835,8 @@ mod tests {
             assert_eq!(rows.len(), (a.len() / dim).div_ceil(TR) * TR * k, "{name}");
             let mut want = vec![0u8; rows.len()];
             for (i, x) in a.chunks_exact(dim).enumerate() {
-                want[i * k..(i + 1) * k].fill(128);
                 for (t, c) in quantise(x).1.into_iter().enumerate() {
-                    want[i * k + t] = (c + 128) as u8;
+                    want[i * k + t] = c as i8 as u8;
                 }
             }
             assert_eq!(rows, want, "{name}");

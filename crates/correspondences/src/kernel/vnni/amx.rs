@@ -2,9 +2,11 @@
 //! f32 steps as the VNNI pass ([`super`]), with the dot products taken by the
 //! tile unit instead of `vpdpbusd`.
 //!
-//! One `tdpbusd` multiplies a tile of 16 rows × up to 64 code bytes of `a`
-//! (u8, the codes offset by 128) by a tile of up to 16 rows × 64 bytes of
-//! `b` (s8) into 16 × 16 exact i32 sums. `b`'s panels are already in the
+//! One `tdpbssd` multiplies a tile of 16 rows × up to 64 code bytes of `a`
+//! by a tile of up to 16 rows × 64 code bytes of `b` (both s8: the tile unit
+//! multiplies signed by signed, so no offset and correction as for
+//! `vpdpbusd`) into 16 × 16 exact i32 dot products `D`, the VNNI pass's
+//! integers. `b`'s panels are already in the
 //! layout the second operand wants (`[group][column][4 codes]`, one 64-byte
 //! row per group of four dimensions), so they load as they are; `a` needs its
 //! codes row by row ([`by_row`]: each row's bytes contiguous, rows padded to
@@ -12,19 +14,16 @@
 //! panels) is one block of 16 rows and one of 8 per panel, two panels at a
 //! time ([`pair_dots`], two sets of accumulators so one panel's products
 //! need not wait for the other's stores). For 32-d rows a panel costs one
-//! tile load of `b`, two `tdpbusd` and two stores (the rows of `a` stay
+//! tile load of `b`, two `tdpbssd` and two stores (the rows of `a` stay
 //! loaded across the tile), where VNNI needs 8 `vpdpbusd` and 8 broadcasts
-//! per 16 distances. The sums are stored (`tilestored`) straight into the
-//! tile buffer, then converted in place with AVX-512 ([`finish`]): the
-//! columns' `−128 · Σ code_b` is added, giving the same exact integer `D`
-//! as the VNNI pass, and `|a|² + (|b|² + (D · (−2 · step_b)) · step_a)` is
-//! rounded in the same order, so every value, and hence the error bound, is
-//! the VNNI pass's bit for bit. (Starting the accumulators at those values
-//! with a stride-0 tile load instead measured slower than `tilezero` and
-//! the add; the stores, about 2.7 cycles per 64-byte row here, cost more
-//! than the products.)
+//! per 16 distances. The integers are stored (`tilestored`) straight into
+//! the tile buffer, then converted in place with AVX-512 ([`finish`]):
+//! `|a|² + (|b|² + (D · (−2 · step_b)) · step_a)`, rounded in the same
+//! order, so every value, and hence the error bound, is the VNNI pass's bit
+//! for bit. The stores (about 2.7 cycles per 64-byte row here) cost more
+//! than the products.
 //!
-//! Rows of more than 64 code bytes take one `tdpbusd` per chunk of 64; one
+//! Rows of more than 64 code bytes take one `tdpbssd` per chunk of 64; one
 //! tile shape serves every chunk, so AMX takes rows of at most 64 code bytes
 //! or of a multiple of 64 ([`fits`]: dimensions up to 64, 128, 192, …);
 //! other dimensions run on VNNI. Tiles are per-thread state: a pass
@@ -42,7 +41,7 @@ use std::sync::OnceLock;
 use super::super::TC;
 use super::{GROUP, NB, Panels, TR, TileBuf, Tiles};
 
-/// Code bytes per `tdpbusd` chunk (a full tile row).
+/// Code bytes per `tdpbssd` chunk (a full tile row).
 const CHUNK: usize = 64;
 
 /// Row bytes of the tile buffer (`TC` f32), the stride of the stores.
@@ -136,7 +135,7 @@ fn request_tile_data() -> bool {
 fn probe_product() -> bool {
     [8usize, 32].into_iter().all(|groups| {
         let k = groups * GROUP;
-        let a: Vec<u8> = (0..TR * k).map(|i| (i * 37 % 256) as u8).collect();
+        let a: Vec<u8> = (0..TR * k).map(|i| (i * 37 % 255) as u8).collect();
         let b: Vec<u8> = (0..2 * groups * NB * GROUP)
             .map(|i| (i * 53 % 256) as u8)
             .collect();
@@ -172,7 +171,7 @@ fn probe_product() -> bool {
                 let dot: i32 = (0..k)
                     .map(|t| {
                         let at = (q * groups + t / GROUP) * NB * GROUP + c * GROUP + t % GROUP;
-                        i32::from(a[r * k + t]) * i32::from(b[at] as i8)
+                        i32::from(a[r * k + t] as i8) * i32::from(b[at] as i8)
                     })
                     .sum();
                 buf[r][j].to_bits() as i32 == dot
@@ -181,16 +180,19 @@ fn probe_product() -> bool {
     })
 }
 
-/// The rows of `a`'s codes (`a` built `unsigned`), each `groups · 4` bytes
-/// contiguous, rows padded with zeros to whole tiles of `TR` (the lower
-/// block of the last tile loads them; their sums are never read).
+/// The rows of `a`'s codes (`a` built `unsigned`; here signed again, as
+/// i8 bits), each `groups · 4` bytes contiguous (zero past `dim`), rows
+/// padded with zeros to whole tiles of `TR` (the lower block of the last
+/// tile loads them; their sums are never read).
 pub(crate) fn by_row(a: &Panels) -> Vec<u8> {
     let k = a.groups * GROUP;
     let mut out = vec![0u8; a.rows.div_ceil(TR) * TR * k];
     for (i, row) in out.chunks_exact_mut(k).take(a.rows).enumerate() {
         let codes = a.row_codes(i);
         for (g, word) in row.chunks_exact_mut(GROUP).enumerate() {
-            word.copy_from_slice(&codes[g * NB * GROUP..g * NB * GROUP + GROUP]);
+            for (w, &c) in word.iter_mut().zip(&codes[g * NB * GROUP..]) {
+                *w = c ^ 0x80;
+            }
         }
     }
     out
@@ -324,7 +326,7 @@ unsafe fn load_rows(config: &TileConfig, a: *const u8, c: usize, lower: bool) {
     }
 }
 
-/// The sums `Σ (code_a + 128) · code_b` (as i32 bits) of rows `0 .. 16`
+/// The dot products `D` of the codes (as i32 bits) of rows `0 .. 16`
 /// (`lower`: `0 .. 24`) of `a` with the 16 columns of `even` (and of `odd`
 /// when given), stored into `out[r][col0 ..]` (and `out[r][col0 + 16 ..]`).
 /// With one chunk, the rows of `a` must be loaded already ([`load_rows`]);
@@ -368,15 +370,15 @@ unsafe fn pair_dots(
                 load_rows(config, a, c, lower);
             }
             tileload!("6", even.codes.add(c * panel_step), NB * GROUP);
-            asm!("tdpbusd tmm0, tmm4, tmm6", options(nostack));
+            asm!("tdpbssd tmm0, tmm4, tmm6", options(nostack));
             if lower {
-                asm!("tdpbusd tmm1, tmm5, tmm6", options(nostack));
+                asm!("tdpbssd tmm1, tmm5, tmm6", options(nostack));
             }
             if let Some(odd) = odd {
                 tileload!("7", odd.codes.add(c * panel_step), NB * GROUP);
-                asm!("tdpbusd tmm2, tmm4, tmm7", options(nostack));
+                asm!("tdpbssd tmm2, tmm4, tmm7", options(nostack));
                 if lower {
-                    asm!("tdpbusd tmm3, tmm5, tmm7", options(nostack));
+                    asm!("tdpbssd tmm3, tmm5, tmm7", options(nostack));
                 }
             }
         }
@@ -396,7 +398,7 @@ unsafe fn pair_dots(
 /// The AMX tiles for [`super::pass_core`]; the tiles must be configured by
 /// `config` on the calling thread for as long as it fills.
 pub(crate) struct AmxTiles<'a> {
-    /// The unsigned side and its rows ([`by_row`]).
+    /// The unsigned side and its rows, signed ([`by_row`]).
     pub(crate) a: &'a Panels,
     pub(crate) a_rows: &'a [u8],
     pub(crate) b: &'a Panels,
@@ -453,31 +455,26 @@ impl Tiles for AmxTiles<'_> {
     }
 }
 
-/// Turns the sums in `buf` (rows `0 .. live`, panels `0 .. np`) into the
-/// VNNI pass's approximate squared distances, in place: `D = sum + init_b`
-/// (`−128 · Σ code_b`), then the same f32 steps in the same order.
+/// Turns the integers `D` in `buf` (rows `0 .. live`, panels `0 .. np`) into the
+/// VNNI pass's approximate squared distances, in place: the same f32 steps
+/// in the same order.
 #[target_feature(enable = "avx512f")]
 fn finish(a: &Panels, b: &Panels, r0: usize, live: usize, p0: usize, np: usize, buf: &mut TileBuf) {
     use std::arch::x86_64::*;
     let cols = p0 * NB..(p0 + np) * NB;
-    let (init, scale, nb) = (
-        &b.init[cols.clone()],
-        &b.scale[cols.clone()],
-        &b.norm_sq[cols],
-    );
+    let (scale, nb) = (&b.scale[cols.clone()], &b.norm_sq[cols]);
     let rows = r0..r0 + live;
     let (steps, na) = (&a.step[rows.clone()], &a.norm_sq[rows]);
     for q in 0..np {
         let at = q * NB;
-        // SAFETY: `init`, `scale` and `nb` hold np · NB values, and every
-        // row of `buf` TC ≥ np · NB.
+        // SAFETY: `scale` and `nb` hold np · NB values, and every row of
+        // `buf` TC ≥ np · NB.
         unsafe {
-            let iv = _mm512_loadu_si512(init.as_ptr().add(at).cast());
             let sv = _mm512_loadu_ps(scale.as_ptr().add(at));
             let nv = _mm512_loadu_ps(nb.as_ptr().add(at));
             for (row, (&h, &n)) in buf.iter_mut().zip(steps.iter().zip(na)) {
                 let o = row.as_mut_ptr().add(at);
-                let dot = _mm512_add_epi32(_mm512_loadu_si512(o.cast()), iv);
+                let dot = _mm512_loadu_si512(o.cast());
                 let t = _mm512_mul_ps(_mm512_cvtepi32_ps(dot), sv);
                 let d = _mm512_add_ps(_mm512_fmadd_ps(t, _mm512_set1_ps(h), nv), _mm512_set1_ps(n));
                 _mm512_storeu_ps(o, d);
