@@ -187,12 +187,12 @@ fn probe_product() -> bool {
 pub(crate) fn by_row(a: &Panels) -> Vec<u8> {
     let k = a.groups * GROUP;
     let mut out = vec![0u8; a.rows.div_ceil(TR) * TR * k];
+    // Four codes at a time, as one word (the offset flipped in all four).
     for (i, row) in out.chunks_exact_mut(k).take(a.rows).enumerate() {
         let codes = a.row_codes(i);
-        for (g, word) in row.chunks_exact_mut(GROUP).enumerate() {
-            for (w, &c) in word.iter_mut().zip(&codes[g * NB * GROUP..]) {
-                *w = c ^ 0x80;
-            }
+        for (word, src) in row.chunks_exact_mut(GROUP).zip(codes.chunks(NB * GROUP)) {
+            let w = u32::from_ne_bytes(src[..GROUP].try_into().expect("four codes"));
+            word.copy_from_slice(&(w ^ 0x8080_8080).to_ne_bytes());
         }
     }
     out
