@@ -9,7 +9,8 @@
 //! with exact distances, so the final result equals the naive reference.
 //! Two sources of distances share the tiles and updates below
 //! ([`pass_core`] over a [`Tiles`]): the int8 pass of [`vnni`] (AVX-512
-//! VNNI, bound from the quantisation errors) where the CPU has it, and the
+//! VNNI, or AMX tiles where the process can use them; bound from the
+//! quantisation errors) where the CPU has it, and the
 //! f32 kernel otherwise (bound [`error_bound_sq`], rounding only).
 //!
 //! Layout: `b` is packed into panels of `NB = 16` rows stored `[k][16]` and

@@ -13,8 +13,8 @@
 //!   than two candidates). The chapter does not say how it matched; these
 //!   rules are the spec's. [`match_descriptors_naive`] is the exact reference
 //!   the fast path is tested against. The fast path's first pass runs on
-//!   8-bit quantised descriptors (AVX-512 VNNI) or in f32, chosen at run
-//!   time, with exact re-checks of every close decision; for one image
+//!   8-bit quantised descriptors (Intel AMX tiles or AVX-512 VNNI) or in
+//!   f32, chosen at run time, with exact re-checks of every close decision; for one image
 //!   matched against many, [`PreparedDescriptors`] quantises it once and
 //!   [`match_prepared`] gives the same matches.
 //! * Storage: [`CorrespondenceStore`] keeps the matches of a pair list in

@@ -353,7 +353,7 @@ pub fn match_descriptors_naive(
 ///
 /// The fast path computes approximate `|a|² + |b|² − 2 a·b` in one blocked
 /// pass that keeps every row's top two and every column's: on 8-bit
-/// quantised descriptors with AVX-512 VNNI when the CPU has it (error bound
+/// quantised descriptors with AMX or AVX-512 VNNI when the CPU has it (error bound
 /// per row and column from the quantisation errors, about 0.02 on unit 32-d
 /// rows), else in f32 (AVX-512, AVX2+FMA or portable, picked at run time;
 /// bound about 1e-5). It then re-decides with exact distances every choice

@@ -38,8 +38,11 @@
 //!
 //! x86-64 only. Used only when the CPU has AVX-512F/BW/VL/VNNI,
 //! `dim ≤ MAX_DIM` and every squared norm is at most 2¹⁰⁰ (so no f32
-//! operation can overflow); otherwise the f32 kernels run. Packings can be
-//! made once per set ([`Prepared`]) for matching one image against many.
+//! operation can overflow); otherwise the f32 kernels run. Where the
+//! process can use Intel AMX ([`amx`]), the same integers come from tile
+//! multiplications instead ([`Engine`]); row scans stay on VNNI. Packings
+//! can be made once per set ([`Prepared`]) for matching one image against
+//! many.
 
 use std::borrow::Cow;
 
