@@ -340,6 +340,59 @@ fn exp_non_positive_is_accurate() {
 }
 
 #[test]
+fn exp_tables_hold_the_nearest_f32() {
+    use crate::vote::exp_tables::{HI, L5, L10, L15};
+    for (table, per_step) in [
+        (&HI, 1.0),
+        (&L5, 1.0 / 32.0),
+        (&L10, 1.0 / 1024.0),
+        (&L15, 1.0 / 32768.0),
+    ] {
+        for (m, &entry) in table.iter().enumerate() {
+            let exact = (-(m as f64) * per_step).exp();
+            if per_step == 1.0 && m == 31 {
+                assert_eq!(entry, 0.0, "HI[31] flushes");
+            } else {
+                // Nearest: within half an ulp of the f32 entry.
+                let half_ulp = f64::from(f32::from_bits(entry.to_bits() + 1) - entry) / 2.0;
+                assert!(
+                    (f64::from(entry) - exact).abs() <= half_ulp,
+                    "{m}: {entry} vs {exact}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn level_exp_terms_are_within_their_bound_of_f64_exp() {
+    let ulp = 2f64.powi(-24);
+    for s in -16..=14 {
+        let scale = f64::from(s).exp2();
+        let exp = crate::vote::LevelExp::new(scale);
+        // Two lookups and a product for up to 2⁵ levels per nat, four and
+        // three products above.
+        let bound = if s <= 5 { 3.0 * ulp } else { 7.0 * ulp };
+        let shift = -7;
+        for d in 0..(31i32 << s.max(0)) + 100 {
+            let x = f64::from(d) / scale;
+            let got = f64::from(exp.term(shift - d, shift));
+            let exact = (-x).exp();
+            if x < 31.0 {
+                let error = (got - exact).abs() / exact;
+                assert!(error <= bound, "scale 2^{s}, d = {d}: {got} vs {exact}");
+            } else {
+                assert_eq!(got, 0.0, "scale 2^{s}, d = {d}: flushed at 31 nats");
+                assert!(exact <= (-31f64).exp());
+            }
+        }
+        // A value above the shift (the skipped maximum) gives 0, not garbage.
+        assert_eq!(exp.term(shift + 5, shift), 0.0);
+        assert_eq!(exp.term(-255 * 65_536, 0), 0.0);
+    }
+}
+
+#[test]
 fn zero_correspondences_give_the_uniform_posterior() {
     for n_bins in [16, 128] {
         let table = random_table(n_bins, 5);

@@ -23,8 +23,9 @@
 //! registers, each row read with unaligned loads at `D` (a byte blend for
 //! the half that wraps) and widened without shuffles; for N = 16 the grid
 //! lives in eight registers and the slabs are stored pre-rotated, so a
-//! correspondence is four loads and twelve adds or shifts. Its summary runs
-//! the exponential on 16 lanes. All copies compute the same integers and
+//! correspondence is four loads and twelve adds or shifts. Its summary
+//! looks the exponentials up in tables held in registers ([`LevelExp`]), 16
+//! lanes at a time. All copies compute the same integers and
 //! the same IEEE operations in the same order (no fused multiply-add, no
 //! reassociation), so their results are identical bit for bit.
 //!
@@ -441,7 +442,7 @@ fn max_of(values: &[i32]) -> i32 {
     tail.iter().chain(&lanes).fold(i32::MIN, |m, &v| m.max(v))
 }
 
-/// The constants of [`exp_non_positive`], shared with its vector copy.
+/// The constants of [`exp_non_positive`].
 pub(crate) mod exp_constants {
     pub(crate) const LOG2_E: f32 = std::f32::consts::LOG2_E;
     pub(crate) const LN2_HI: f32 = 0.693_145_75;
@@ -475,8 +476,10 @@ pub(crate) mod exp_constants {
 /// [`exp_constants::POLYNOMIAL`]); flushes to 0 below −87, where the true
 /// value is under 2e-38. Written with plain arithmetic
 /// so that the sum over a grid vectorises; `f32::exp` would be a libm call
-/// per element. The AVX-512 summary repeats these operations in the same
-/// order on 16 lanes.
+/// per element. Only [`summarise_rotation`] uses it, shared scalar code that
+/// each kernel auto-vectorises (a table lookup would not vectorise there);
+/// the best-bin summary uses the table lookups of [`LevelExp`], which its
+/// AVX-512 copy does with permutes.
 #[inline(always)]
 pub(crate) fn exp_non_positive(x: f32) -> f32 {
     use exp_constants::*;
@@ -507,21 +510,171 @@ pub(crate) const SUM_LANES: usize = 16;
 /// relative) of the exact sum, like the terms themselves.
 pub(crate) const SUM_GROUP: usize = 4;
 
-/// The level below which a term is an exact zero: `exp_non_positive`
-/// flushes differences under −87 nats.
-#[inline(always)]
-pub(crate) fn negligible_below(shift: i32, per_level: f32) -> i32 {
-    (f64::from(shift) - 87.0 / f64::from(per_level)).max(f64::from(i32::MIN)) as i32
+/// `exp(−d / scale)` for integer level differences `d ≥ 0`, the terms of
+/// [`rest_sum`], by table lookups: with `scale = 2^s`, `d` is written in
+/// fixed point as `x = d / 2^s` nats with `F` fractional bits (`F = 5`
+/// for `s ≤ 5`, the usual case, 2⁵ levels per nat for a range of 5 nats;
+/// `F = 15` for `s ≤ 14`, the largest scale), capped at 31 nats, and split
+/// into 5-bit digits: `x = h + Σ_k m_k 2^{−5k}`, so
+/// `exp(−x) = E[h] · Π_k L_k[m_k]` with 32-entry tables ([`exp_tables`]):
+/// two lookups and one product for `F = 5`, four and three for `F = 15`.
+/// A 32-entry f32 table is two AVX-512 registers, one `vpermt2ps` per 16
+/// lookups, so a term costs about as many instructions as the polynomial
+/// of [`exp_non_positive`] has steps.
+///
+/// Error: each table entry is `exp` rounded to the nearest f32 (within
+/// 2⁻²⁴ relative) and each product rounds once more, so a term is within
+/// `3 · 2⁻²⁴ = 1.8e-7` relative of `exp(−d / scale)` for `F = 5` and
+/// `7 · 2⁻²⁴ = 4.2e-7` for `F = 15` (the polynomial: 1.2e-7). Terms of 31
+/// nats and more are 0 (`E[31] = 0`), an absolute error under
+/// `e^{−31} = 3.5e-14` each, at most `N² e^{−31} ≤ 2.3e-9` on a sum that
+/// is at least 1 (N ≤ 256), so on λ.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct LevelExp {
+    /// The smallest `d` whose term is 0 (`x ≥ 31` nats); differences are
+    /// capped here before they are shifted, which keeps them below 2³².
+    zero_from: u32,
+    /// `F − s`: `d << shift` is `x` with `F` fractional bits.
+    shift: u32,
+    /// `F = 15`: four digits; else `F = 5`, two.
+    fine: bool,
 }
 
-/// One term `exp((v − shift) · per_level)` of [`rest_sum`], `v ≤ shift`.
-#[inline(always)]
-pub(crate) fn rest_term(v: i32, shift: i32, per_level: f32) -> f32 {
-    // Levels lie in [−255 · 65536, 0], so the difference cannot overflow;
-    // it is an exact integer, scaled by a power of two (exact in f32 below
-    // 2²⁴ levels, and a larger one underflows the exponential anyway).
-    let difference = (v - shift).max(-(1 << 24)) as f32;
-    exp_non_positive(difference * per_level)
+/// The tables of [`LevelExp`], each entry `exp` rounded to the nearest f32
+/// (checked against f64 `exp` by the tests).
+pub(crate) mod exp_tables {
+    /// `exp(−h)` for whole nats `h < 31`; `HI[31] = 0`: every term of 31
+    /// nats or more is flushed.
+    pub(crate) const HI: [f32; 32] = [
+        1.0,
+        0.36787945,
+        0.13533528,
+        0.049787067,
+        0.01831564,
+        0.006737947,
+        0.0024787523,
+        0.000911882,
+        0.00033546262,
+        0.0001234098,
+        4.539993e-05,
+        1.67017e-05,
+        6.1442124e-06,
+        2.2603294e-06,
+        8.315287e-07,
+        3.0590232e-07,
+        1.12535176e-07,
+        4.1399378e-08,
+        1.5229979e-08,
+        5.6027964e-09,
+        2.0611537e-09,
+        7.5825607e-10,
+        2.789468e-10,
+        1.02618795e-10,
+        3.7751344e-11,
+        1.3887944e-11,
+        5.109089e-12,
+        1.8795289e-12,
+        6.9144e-13,
+        2.5436657e-13,
+        9.357623e-14,
+        0.0,
+    ];
+    /// `exp(−m / 2⁵)`.
+    pub(crate) const L5: [f32; 32] = [
+        1.0, 0.9692332, 0.9394131, 0.91051036, 0.8824969, 0.8553453, 0.82902914, 0.8035226,
+        0.7788008, 0.7548396, 0.7316156, 0.7091062, 0.6872893, 0.6661436, 0.64564854, 0.625784,
+        0.60653067, 0.58786964, 0.56978285, 0.5522525, 0.53526145, 0.51879317, 0.5028316,
+        0.48736107, 0.47236654, 0.45783335, 0.4437473, 0.43009463, 0.416862, 0.40403652,
+        0.39160562, 0.3795572,
+    ];
+    /// `exp(−m / 2¹⁰)`.
+    pub(crate) const L10: [f32; 32] = [
+        1.0, 0.9990239, 0.9980488, 0.9970746, 0.9961014, 0.9951291, 0.99415773, 0.99318737,
+        0.99221796, 0.99124944, 0.9902819, 0.98931533, 0.9883497, 0.9873849, 0.98642117, 0.9854583,
+        0.9844964, 0.98353547, 0.9825755, 0.9816164, 0.98065823, 0.97970104, 0.97874475, 0.9777894,
+        0.976835, 0.9758816, 0.97492903, 0.9739774, 0.9730267, 0.97207695, 0.9711281, 0.9701802,
+    ];
+    /// `exp(−m / 2¹⁵)`.
+    pub(crate) const L15: [f32; 32] = [
+        1.0, 0.9999695, 0.99993896, 0.99990845, 0.9998779, 0.9998474, 0.9998169, 0.9997864,
+        0.99975586, 0.9997254, 0.9996949, 0.99966437, 0.99963385, 0.99960333, 0.9995729,
+        0.99954236, 0.99951184, 0.9994813, 0.99945086, 0.99942034, 0.9993898, 0.9993593,
+        0.99932885, 0.99929833, 0.9992678, 0.99923736, 0.99920684, 0.9991764, 0.99914587,
+        0.9991154, 0.9990849, 0.99905443,
+    ];
+}
+
+impl LevelExp {
+    /// For a power-of-two `scale` in `2⁻¹⁶..=2¹⁴` (the table's range).
+    pub(crate) fn new(scale: f64) -> Self {
+        debug_assert!(
+            scale.to_bits() & ((1 << 52) - 1) == 0,
+            "the scale is a positive normal power of two"
+        );
+        // Its exponent field, unbiased: exact, no `log2` call.
+        let s = (((scale.to_bits() >> 52) & 0x7FF) as i32 - 1023).clamp(-16, 14);
+        let fine = s > 5;
+        let fraction_bits = if fine { 15 } else { 5 };
+        // ceil(31 · 2^s): the first d with x ≥ 31.
+        let zero_from = if s >= 0 {
+            31 << s
+        } else {
+            (31 + (1 << -s) - 1) >> -s
+        };
+        Self {
+            zero_from,
+            // 0 ..= 21; `zero_from << shift` is 31 · 2^F for s ≥ 0 and at
+            // most 992 + 2²¹ for s < 0, below 2³².
+            shift: (fraction_bits - s) as u32,
+            fine,
+        }
+    }
+
+    /// The difference `shift − v` capped at `zero_from`, as the fixed-point
+    /// `x`.
+    #[inline(always)]
+    fn fixed(self, v: i32, shift: i32) -> u32 {
+        // Levels lie in [−255 · 65536, 0], so the difference cannot
+        // overflow; it is negative only at the skipped maximum (v > shift),
+        // and as an unsigned number it is then capped like a large one.
+        let d = shift.wrapping_sub(v) as u32;
+        d.min(self.zero_from) << self.shift
+    }
+
+    /// One term `exp((v − shift) / scale)` of [`rest_sum`] (0 for
+    /// `v > shift`, where it is not used).
+    #[inline(always)]
+    pub(crate) fn term(self, v: i32, shift: i32) -> f32 {
+        use exp_tables::*;
+        let x = self.fixed(v, shift);
+        let digit = |at: u32| (x >> at) as usize & 31;
+        if self.fine {
+            let h = (x >> 15).min(31) as usize;
+            ((HI[h] * L5[digit(10)]) * L10[digit(5)]) * L15[digit(0)]
+        } else {
+            let h = (x >> 5).min(31) as usize;
+            HI[h] * L5[digit(0)]
+        }
+    }
+
+    /// The level below which a term is an exact zero (`v ≤ shift −
+    /// zero_from`), so that a chunk of them can be skipped.
+    #[inline(always)]
+    pub(crate) fn negligible_below(self, shift: i32) -> i32 {
+        (i64::from(shift) - i64::from(self.zero_from) + 1).max(i64::from(i32::MIN)) as i32
+    }
+
+    /// `F = 15`.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    pub(crate) fn fine(self) -> bool {
+        self.fine
+    }
+
+    /// `(zero_from, shift)` for the vector copies.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    pub(crate) fn parts(self) -> (u32, u32) {
+        (self.zero_from, self.shift)
+    }
 }
 
 /// The lanes of [`rest_sum`] added as a tree: `lanes[i] + lanes[i + 8]`,
@@ -539,21 +692,17 @@ pub(crate) fn fold_lanes(lanes: &[f64; SUM_LANES]) -> f64 {
     sums[0]
 }
 
-/// `Σ_{i ≠ skip} exp((grid_i − shift) · per_level)` over a grid whose other
-/// values are ≤ `shift`: each term in f32 (see [`exp_non_positive`]),
+/// `Σ_{i ≠ skip} exp((grid_i − shift) / scale)` over a grid whose other
+/// values are ≤ `shift`: each term in f32 (see [`LevelExp`]),
 /// [`SUM_GROUP`] chunks of [`SUM_LANES`] added in f32, then into f64 sums
 /// over fixed lanes, the lanes by [`fold_lanes`], then the tail, so the
 /// result does not depend on the vector width.
 #[inline(always)]
-fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
+fn rest_sum(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
     // Terms below this are exact zeros: skipping them changes nothing.
-    let negligible = negligible_below(shift, per_level);
+    let negligible = exp.negligible_below(shift);
     let term = |i: usize, v: i32| {
-        if i == skip {
-            0.0
-        } else {
-            rest_term(v, shift, per_level)
-        }
+        if i == skip { 0.0 } else { exp.term(v, shift) }
     };
     let mut lanes = [0f64; SUM_LANES];
     let body = grid.len() - grid.len() % SUM_LANES;
@@ -566,7 +715,7 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
         // All terms first (this loop vectorises), then the skipped one out.
         let mut t = [0f32; SUM_GROUP * SUM_LANES];
         for (t, &v) in t.iter_mut().zip(values) {
-            *t = rest_term(v, shift, per_level);
+            *t = exp.term(v, shift);
         }
         if let Some(t) = skip.checked_sub(g * group).and_then(|i| t.get_mut(i)) {
             *t = 0.0;
@@ -605,8 +754,8 @@ pub(crate) fn summarise(n: usize, grid: &[i32], scale: f64) -> Summary {
         .expect("the row holds the maximum");
     let argmax = row * n + column;
     let second = max_of(&grid[..argmax]).max(max_of(&grid[argmax + 1..]));
-    finish_summary(argmax, max, second, scale, |per_level| {
-        rest_sum(grid, argmax, second, per_level)
+    finish_summary(argmax, max, second, scale, |exp| {
+        rest_sum(grid, argmax, second, exp)
     })
 }
 
@@ -618,14 +767,12 @@ pub(crate) fn finish_summary(
     max: i32,
     second: i32,
     scale: f64,
-    rest_sum: impl FnOnce(f32) -> f64,
+    rest_sum: impl FnOnce(LevelExp) -> f64,
 ) -> Summary {
-    // The scale is a power of two, so its inverse is exact.
-    let per_level = (1.0 / scale) as f32;
     Summary {
         argmax,
         gap_levels: i64::from(max) - i64::from(second),
-        rest_sum: rest_sum(per_level),
+        rest_sum: rest_sum(LevelExp::new(scale)),
     }
 }
 

@@ -3,21 +3,20 @@
 //! compiled with these features. Same integers as the portable kernel.
 
 use std::arch::x86_64::{
-    __m512, __m512i, _mm512_add_epi16, _mm512_add_pd, _mm512_add_ps, _mm512_castps_si512,
-    _mm512_castps512_ps256, _mm512_castsi512_ps, _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask,
-    _mm512_cmplt_ps_mask, _mm512_cvtepi32_ps, _mm512_cvtps_pd, _mm512_extractf32x8_ps,
-    _mm512_loadu_si512, _mm512_mask_blend_epi8, _mm512_mask_mov_epi32, _mm512_maskz_mov_ps,
-    _mm512_max_epi32, _mm512_min_epi32, _mm512_mul_ps, _mm512_permutex2var_epi16,
-    _mm512_permutex2var_epi64, _mm512_reduce_max_epi32, _mm512_set1_epi32, _mm512_set1_ps,
-    _mm512_setzero_pd, _mm512_setzero_si512, _mm512_slli_epi16, _mm512_slli_epi32,
-    _mm512_srli_epi16, _mm512_storeu_pd, _mm512_storeu_si512, _mm512_sub_epi16, _mm512_sub_epi32,
-    _mm512_sub_ps, _mm512_unpackhi_epi16, _mm512_unpacklo_epi16,
+    __m512, __m512i, _mm512_add_epi16, _mm512_add_pd, _mm512_add_ps, _mm512_castps512_ps256,
+    _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask, _mm512_cvtps_pd, _mm512_extractf32x8_ps,
+    _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_blend_epi8, _mm512_mask_mov_epi32,
+    _mm512_maskz_mov_ps, _mm512_max_epi32, _mm512_min_epi32, _mm512_min_epu32, _mm512_mul_ps,
+    _mm512_permutex2var_epi16, _mm512_permutex2var_epi64, _mm512_permutex2var_ps,
+    _mm512_reduce_max_epi32, _mm512_set1_epi32, _mm512_setzero_pd, _mm512_setzero_ps,
+    _mm512_setzero_si512, _mm512_slli_epi16, _mm512_sllv_epi32, _mm512_srli_epi16,
+    _mm512_srli_epi32, _mm512_storeu_pd, _mm512_storeu_si512, _mm512_sub_epi16, _mm512_sub_epi32,
+    _mm512_unpackhi_epi16, _mm512_unpacklo_epi16,
 };
 
 use super::{
-    LutScratch, SUM_GROUP, SUM_LANES, Slabs, Stream, Summary, add_block_generic, exp_constants,
-    finish_summary, fold_lanes, negligible_below, rest_term, shifts, summarise_rotation,
-    vote_blocks,
+    LevelExp, LutScratch, SUM_GROUP, SUM_LANES, Slabs, Stream, Summary, add_block_generic,
+    exp_tables, finish_summary, fold_lanes, shifts, summarise_rotation, vote_blocks,
 };
 use crate::BinnedCorrespondence;
 use crate::table::PAD_BEFORE;
@@ -288,7 +287,7 @@ fn load_i32(grid: &[i32], at: usize) -> __m512i {
 
 /// The summary of `super::summarise`, bit for bit: the first maximum and
 /// the second value from one pass keeping each lane's two largest values,
-/// the sum with [`exp16`] on 16 lanes in the lane order of `rest_sum`.
+/// the sum with [`terms16`] on 16 lanes in the lane order of `rest_sum`.
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn summarise(grid: &[i32], scale: f64) -> Summary {
     let body = grid.len() - grid.len() % SUM_LANES;
@@ -326,8 +325,8 @@ fn summarise(grid: &[i32], scale: f64) -> Summary {
         take(v);
     }
     let argmax = first_index_of(grid, body, max);
-    finish_summary(argmax, max, next, scale, |per_level| {
-        rest_sum(grid, argmax, next, per_level)
+    finish_summary(argmax, max, next, scale, |exp| {
+        rest_sum(grid, argmax, next, exp)
     })
 }
 
@@ -348,44 +347,69 @@ fn first_index_of(grid: &[i32], body: usize, value: i32) -> usize {
         .expect("the grid holds its maximum")
 }
 
-/// `exp_non_positive` on `K` vectors of 16 lanes, the same IEEE operations
-/// in the same order (no fused multiply-add), so each lane is bit-identical
-/// to it. The K vectors go through each step together: the polynomial is a
-/// long dependency chain, and interleaving independent chains keeps both
-/// vector ports busy.
-#[inline]
-#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn exp16<const K: usize>(x: [__m512; K]) -> [__m512; K] {
-    use exp_constants::*;
-    let flush = _mm512_set1_ps(FLUSH);
-    let round = _mm512_set1_ps(ROUND);
-    let rounded = x.map(|x| _mm512_add_ps(_mm512_mul_ps(x, _mm512_set1_ps(LOG2_E)), round));
-    let mut r = [_mm512_set1_ps(0.0); K];
-    for j in 0..K {
-        let k = _mm512_sub_ps(rounded[j], round);
-        r[j] = _mm512_sub_ps(
-            _mm512_sub_ps(x[j], _mm512_mul_ps(k, _mm512_set1_ps(LN2_HI))),
-            _mm512_mul_ps(k, _mm512_set1_ps(LN2_LO)),
-        );
-    }
-    let mut p = [_mm512_set1_ps(POLYNOMIAL[0]); K];
-    for &c in &POLYNOMIAL[1..] {
-        for j in 0..K {
-            p[j] = _mm512_add_ps(_mm512_mul_ps(p[j], r[j]), _mm512_set1_ps(c));
+/// The tables of [`LevelExp`] in registers: each 32-entry table is two
+/// vectors, looked up with one `vpermt2ps` (which reads the low five bits
+/// of each index).
+#[derive(Clone, Copy)]
+struct Tables {
+    hi: [__m512; 2],
+    l5: [__m512; 2],
+    l10: [__m512; 2],
+    l15: [__m512; 2],
+}
+
+impl Tables {
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+    fn new() -> Self {
+        let halves = |table: &[f32; 32]| {
+            // SAFETY: `table` holds 32 readable f32, 16 per load.
+            unsafe {
+                [
+                    _mm512_loadu_ps(table.as_ptr()),
+                    _mm512_loadu_ps(table.as_ptr().add(16)),
+                ]
+            }
+        };
+        Self {
+            hi: halves(&exp_tables::HI),
+            l5: halves(&exp_tables::L5),
+            l10: halves(&exp_tables::L10),
+            l15: halves(&exp_tables::L15),
         }
     }
-    let mut out = [_mm512_set1_ps(0.0); K];
-    for j in 0..K {
-        let exponent = _mm512_sub_epi32(
-            _mm512_castps_si512(rounded[j]),
-            _mm512_set1_epi32(EXPONENT_BIAS as i32),
+}
+
+/// `LevelExp::term` on 16 lanes, the same integers and the same products in
+/// the same order, so each lane is bit-identical to it. `shift_v`,
+/// `zero_from` and `bits` hold the shift level, `LevelExp`'s cap and its
+/// left shift in every lane.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+fn terms16<const FINE: bool>(
+    v: __m512i,
+    shift_v: __m512i,
+    zero_from: __m512i,
+    bits: __m512i,
+    t: &Tables,
+) -> __m512 {
+    let look =
+        |table: &[__m512; 2], index: __m512i| _mm512_permutex2var_ps(table[0], index, table[1]);
+    // Unsigned: a negative difference (only at the skipped maximum) is
+    // capped like a large one.
+    let d = _mm512_min_epu32(_mm512_sub_epi32(shift_v, v), zero_from);
+    let x = _mm512_sllv_epi32(d, bits);
+    if FINE {
+        let p = _mm512_mul_ps(
+            look(&t.hi, _mm512_srli_epi32::<15>(x)),
+            look(&t.l5, _mm512_srli_epi32::<10>(x)),
         );
-        let two_k = _mm512_castsi512_ps(_mm512_slli_epi32::<23>(exponent));
-        // Lanes below the flush threshold are 0.
-        let kept = !_mm512_cmplt_ps_mask(x[j], flush);
-        out[j] = _mm512_maskz_mov_ps(kept, _mm512_mul_ps(p[j], two_k));
+        let p = _mm512_mul_ps(p, look(&t.l10, _mm512_srli_epi32::<5>(x)));
+        _mm512_mul_ps(p, look(&t.l15, x))
+    } else {
+        let h = _mm512_min_epu32(_mm512_srli_epi32::<5>(x), _mm512_set1_epi32(31));
+        _mm512_mul_ps(look(&t.hi, h), look(&t.l5, x))
     }
-    out
 }
 
 /// `super::rest_sum` on 16 lanes at a time: [`SUM_GROUP`] chunks are
@@ -394,16 +418,26 @@ fn exp16<const K: usize>(x: [__m512; K]) -> [__m512; K] {
 /// all exact zeros is skipped (skipping zeros changes nothing).
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
+fn rest_sum(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
+    if exp.fine() {
+        rest_sum_with::<true>(grid, skip, shift, exp)
+    } else {
+        rest_sum_with::<false>(grid, skip, shift, exp)
+    }
+}
+
+/// [`rest_sum`] for `LevelExp::fine() == FINE`.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+fn rest_sum_with<const FINE: bool>(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
     let body = grid.len() - grid.len() % SUM_LANES;
-    let negligible = _mm512_set1_epi32(negligible_below(shift, per_level));
+    let negligible = _mm512_set1_epi32(exp.negligible_below(shift));
+    let tables = Tables::new();
+    let (zero_from, bits) = exp.parts();
     let shift_v = _mm512_set1_epi32(shift);
-    let floor = _mm512_set1_epi32(-(1 << 24));
-    let per_level_v = _mm512_set1_ps(per_level);
-    let x = |v: __m512i| {
-        let difference = _mm512_max_epi32(_mm512_sub_epi32(v, shift_v), floor);
-        _mm512_mul_ps(_mm512_cvtepi32_ps(difference), per_level_v)
-    };
+    // The cap is below 2³¹ and the shift below 32 (see `LevelExp::new`).
+    let zero_from = _mm512_set1_epi32(zero_from as i32);
+    let bits = _mm512_set1_epi32(bits as i32);
     // The terms of the chunk at `from`, without the skipped index.
     let without_skip = |from: usize, terms: __m512| {
         if (from..from + SUM_LANES).contains(&skip) {
@@ -427,7 +461,11 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
         if below == u16::MAX {
             continue;
         }
-        let mut t = exp16(v.map(x));
+        let mut t = [_mm512_setzero_ps(); SUM_GROUP];
+        for (t, &v) in t.iter_mut().zip(&v) {
+            // Called directly: a closure here is not inlined.
+            *t = terms16::<FINE>(v, shift_v, zero_from, bits, &tables);
+        }
         if (at..at + group).contains(&skip) {
             let j = (skip - at) / SUM_LANES;
             t[j] = without_skip(at + j * SUM_LANES, t[j]);
@@ -438,7 +476,8 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
         ));
     }
     for at in (groups..body).step_by(SUM_LANES) {
-        add(without_skip(at, exp16([x(load_i32(grid, at))])[0]));
+        let t = terms16::<FINE>(load_i32(grid, at), shift_v, zero_from, bits, &tables);
+        add(without_skip(at, t));
     }
     let mut lanes = [0f64; SUM_LANES];
     // SAFETY: `lanes` holds 16 writable f64, 8 per store.
@@ -449,7 +488,7 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
     let mut total = fold_lanes(&lanes);
     for (i, &v) in grid.iter().enumerate().skip(body) {
         if i != skip {
-            total += f64::from(rest_term(v, shift, per_level));
+            total += f64::from(exp.term(v, shift));
         }
     }
     total
@@ -457,54 +496,57 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, per_level: f32) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use std::arch::x86_64::{_mm512_loadu_ps, _mm512_storeu_ps};
+    use std::arch::x86_64::_mm512_storeu_ps;
 
     use super::*;
-    use crate::vote::exp_non_positive;
 
+    /// `terms16` on the 16 values from `v`.
     #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-    fn exp_lanes(x: &[f32; 32]) -> [f32; 32] {
-        // SAFETY: `x` holds 32 readable f32, 16 per load.
-        let v = unsafe {
-            [
-                _mm512_loadu_ps(x.as_ptr()),
-                _mm512_loadu_ps(x.as_ptr().add(16)),
-            ]
+    fn terms_of(v: &[i32; 16], shift: i32, exp: LevelExp) -> [f32; 16] {
+        let (zero_from, bits) = exp.parts();
+        let args = (
+            load_i32(v, 0),
+            _mm512_set1_epi32(shift),
+            _mm512_set1_epi32(zero_from as i32),
+            _mm512_set1_epi32(bits as i32),
+            Tables::new(),
+        );
+        let t = if exp.fine() {
+            terms16::<true>(args.0, args.1, args.2, args.3, &args.4)
+        } else {
+            terms16::<false>(args.0, args.1, args.2, args.3, &args.4)
         };
-        let mut out = [0f32; 32];
-        for (j, e) in exp16(v).into_iter().enumerate() {
-            // SAFETY: `out` holds 32 writable f32, 16 per store.
-            unsafe { _mm512_storeu_ps(out.as_mut_ptr().add(16 * j), e) }
-        }
+        let mut out = [0f32; 16];
+        // SAFETY: `out` holds 16 writable f32.
+        unsafe { _mm512_storeu_ps(out.as_mut_ptr(), t) }
         out
     }
 
     #[test]
-    fn exp16_is_exp_non_positive_bit_for_bit() {
+    fn terms16_is_level_exp_term_bit_for_bit() {
         if !detected() {
             eprintln!("no AVX-512 on this CPU: nothing to check");
             return;
         }
-        let special = [
-            0.0,
-            -0.0,
-            -87.0,
-            -87.000_01,
-            -88.0,
-            -1e30,
-            f32::NEG_INFINITY,
-        ];
-        let values: Vec<f32> = (0..200_000)
-            .map(|i| -(i as f32) * 4.4e-4)
-            .chain(special)
-            .collect();
-        for chunk in values.chunks(32) {
-            let mut x = [0f32; 32];
-            x[..chunk.len()].copy_from_slice(chunk);
-            // SAFETY: the features were detected above.
-            let got = unsafe { exp_lanes(&x) };
-            for (&x, &got) in x.iter().zip(&got) {
-                assert_eq!(got.to_bits(), exp_non_positive(x).to_bits(), "exp({x})");
+        for s in -16..=14 {
+            let exp = LevelExp::new(f64::from(s).exp2());
+            let shift = -3;
+            // Every difference up to past the flush, then large ones and
+            // values above the shift (the skipped maximum).
+            let limit = (31i32 << s.max(0)) + 40;
+            let values: Vec<i32> = (0..limit)
+                .map(|d| shift - d)
+                .chain([shift + 1, shift + 200, 0, -255 * 65_536, -(1 << 24)])
+                .collect();
+            for chunk in values.chunks(16) {
+                let mut v = [shift; 16];
+                v[..chunk.len()].copy_from_slice(chunk);
+                // SAFETY: the features were detected above.
+                let got = unsafe { terms_of(&v, shift, exp) };
+                for (&v, &got) in v.iter().zip(&got) {
+                    let want = exp.term(v, shift);
+                    assert_eq!(got.to_bits(), want.to_bits(), "scale 2^{s}, level {v}");
+                }
             }
         }
     }
