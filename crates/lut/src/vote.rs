@@ -30,10 +30,13 @@
 //! reassociation), so their results are identical bit for bit.
 //!
 //! Measured on the development machine (Sapphire-Rapids-class Xeon, one
-//! core, 50 random correspondences, another job on the second core): LUT16
-//! 0.44–0.57 µs per pair (1.43–1.54 µs with the 16-bit Φ-outer AVX2 vote),
-//! LUT128 32–40 µs (118–126 µs), of which about 7 µs is the summary's 16384
-//! exponentials and about 6 µs waiting for table rows from L3.
+//! core, 50 random correspondences, load 0.6–0.8 from another job): LUT16
+//! 0.39–0.41 µs per pair, LUT128 29 µs. Of the latter, the summary is
+//! 3.7 µs on a random table (2⁷ levels per nat: four lookups per term, no
+//! chunk negligible) and 2.2 µs on the synthetic LUT128 (2⁵ levels per
+//! nat, nearly every chunk below the 31-nat flush, so mostly the passes
+//! over the 64 KiB of levels); the vote is the rest, about 2 µs of it
+//! from table rows outside L2 (the same pair repeated takes 27 µs).
 
 use dataset::RelativePose;
 

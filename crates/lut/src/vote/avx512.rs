@@ -291,13 +291,39 @@ fn load_i32(grid: &[i32], at: usize) -> __m512i {
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn summarise(grid: &[i32], scale: f64) -> Summary {
     let body = grid.len() - grid.len() % SUM_LANES;
-    let mut first = _mm512_set1_epi32(i32::MIN);
-    let mut second = _mm512_set1_epi32(i32::MIN);
-    for at in (0..body).step_by(SUM_LANES) {
-        let v = load_i32(grid, at);
-        second = _mm512_max_epi32(second, _mm512_min_epi32(first, v));
-        first = _mm512_max_epi32(first, v);
+    // Per lane the two largest values with multiplicity, in `WAYS`
+    // independent pairs of registers (one pair would be a chain of
+    // dependent max operations), then merged: the two largest of a union
+    // are its largest first and the largest of the seconds and the smaller
+    // first, whatever the order.
+    const WAYS: usize = 4;
+    let mut first = [_mm512_set1_epi32(i32::MIN); WAYS];
+    let mut second = first;
+    let ways = body - body % (WAYS * SUM_LANES);
+    let mut take_vector = |k: usize, v: __m512i| {
+        second[k] = _mm512_max_epi32(second[k], _mm512_min_epi32(first[k], v));
+        first[k] = _mm512_max_epi32(first[k], v);
+    };
+    for values in grid[..ways].chunks_exact(WAYS * SUM_LANES) {
+        for k in 0..WAYS {
+            take_vector(k, load_i32(values, k * SUM_LANES));
+        }
     }
+    for values in grid[ways..body].chunks_exact(SUM_LANES) {
+        take_vector(0, load_i32(values, 0));
+    }
+    let mut merged = (first[0], second[0]);
+    for k in 1..WAYS {
+        let (f, s) = merged;
+        merged = (
+            _mm512_max_epi32(f, first[k]),
+            _mm512_max_epi32(
+                _mm512_max_epi32(s, second[k]),
+                _mm512_min_epi32(f, first[k]),
+            ),
+        );
+    }
+    let (first, second) = merged;
     // The two largest values with multiplicity: over the lanes' largest,
     // then the larger of the lanes' second largest and the largest lane
     // value left after taking out one lane holding the maximum; then the
@@ -453,8 +479,9 @@ fn rest_sum_with<const FINE: bool>(grid: &[i32], skip: usize, shift: i32, exp: L
     };
     let group = SUM_GROUP * SUM_LANES;
     let groups = body - body % group;
-    for at in (0..groups).step_by(group) {
-        let v: [__m512i; SUM_GROUP] = std::array::from_fn(|j| load_i32(grid, at + j * SUM_LANES));
+    for (g, values) in grid[..groups].chunks_exact(group).enumerate() {
+        let at = g * group;
+        let v: [__m512i; SUM_GROUP] = std::array::from_fn(|j| load_i32(values, j * SUM_LANES));
         let below = v
             .iter()
             .fold(u16::MAX, |m, &v| m & _mm512_cmplt_epi32_mask(v, negligible));
@@ -462,13 +489,12 @@ fn rest_sum_with<const FINE: bool>(grid: &[i32], skip: usize, shift: i32, exp: L
             continue;
         }
         let mut t = [_mm512_setzero_ps(); SUM_GROUP];
-        for (t, &v) in t.iter_mut().zip(&v) {
+        for (j, (t, &v)) in t.iter_mut().zip(&v).enumerate() {
             // Called directly: a closure here is not inlined.
-            *t = terms16::<FINE>(v, shift_v, zero_from, bits, &tables);
-        }
-        if (at..at + group).contains(&skip) {
-            let j = (skip - at) / SUM_LANES;
-            t[j] = without_skip(at + j * SUM_LANES, t[j]);
+            let terms = terms16::<FINE>(v, shift_v, zero_from, bits, &tables);
+            // Per chunk, with a constant index: a computed one would send
+            // the four terms through the stack.
+            *t = without_skip(at + j * SUM_LANES, terms);
         }
         add(_mm512_add_ps(
             _mm512_add_ps(t[0], t[1]),
@@ -546,6 +572,43 @@ mod tests {
                 for (&v, &got) in v.iter().zip(&got) {
                     let want = exp.term(v, shift);
                     assert_eq!(got.to_bits(), want.to_bits(), "scale 2^{s}, level {v}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn summarise_is_the_portable_summary_bit_for_bit() {
+        use rand::{RngExt, SeedableRng};
+        use rand_pcg::Pcg64;
+        if !detected() {
+            eprintln!("no AVX-512 on this CPU: nothing to check");
+            return;
+        }
+        let mut rng = Pcg64::seed_from_u64(17);
+        // Lengths with and without a tail past the 64-value blocks.
+        for len in [4, 16, 100, 256, 1000, 16_384] {
+            for case in 0..40 {
+                let spread = [3, 40, 5_000, 2_000_000][case % 4];
+                let mut grid: Vec<i32> = (0..len).map(|_| -rng.random_range(0..spread)).collect();
+                // Plant the maximum once or twice (a tie), anywhere.
+                let top = 1 + rng.random_range(0..100);
+                let at = rng.random_range(0..len);
+                grid[at] = top;
+                if case % 3 == 0 {
+                    grid[rng.random_range(0..len)] = top;
+                } else if case % 3 == 1 && len > 16 {
+                    // The runner-up in the maximum's lane, 16 or 48 values
+                    // on: another of the summary's register pairs.
+                    grid[(at + [16, 48][case % 2]) % len] = top - 1;
+                }
+                for scale in [32.0, 128.0, 0.5] {
+                    let want = crate::vote::summarise(len, &grid, scale);
+                    // SAFETY: the features were detected above.
+                    let got = unsafe { summarise(&grid, scale) };
+                    assert_eq!(got.argmax, want.argmax, "len {len}, case {case}");
+                    assert_eq!(got.gap_levels, want.gap_levels, "len {len}, case {case}");
+                    assert_eq!(got.rest_sum.to_bits(), want.rest_sum.to_bits());
                 }
             }
         }
