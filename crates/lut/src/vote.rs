@@ -21,22 +21,24 @@
 //! front to back into a 16-bit grid in L1. The AVX-512 copy has hand-written
 //! loops for the presets: for N = 128, Φ-outer with four grid rows in
 //! registers, each row read with unaligned loads at `D` (a byte blend for
-//! the half that wraps) and widened without shuffles; for N = 16 the grid
-//! lives in eight registers and the slabs are stored pre-rotated, so a
-//! correspondence is four loads and twelve adds or shifts. Its summary
-//! looks the exponentials up in tables held in registers ([`LevelExp`]), 16
-//! lanes at a time. All copies compute the same integers and
-//! the same IEEE operations in the same order (no fused multiply-add, no
-//! reassociation), so their results are identical bit for bit.
+//! the half that wraps) and widened without shuffles, a single block's sums
+//! written to the levels directly (no 16-bit grid to clear and convert);
+//! for N = 16 the grid lives in eight registers and the slabs are stored
+//! pre-rotated, so a correspondence is four loads and twelve adds or
+//! shifts. Its summary looks the exponentials up in tables held in
+//! registers ([`LevelExp`]), 16 lanes at a time. All copies compute the
+//! same integers and the same IEEE operations in the same order (no fused
+//! multiply-add, no reassociation), so their results are identical bit for
+//! bit.
 //!
 //! Measured on the development machine (Sapphire-Rapids-class Xeon, one
 //! core, 50 random correspondences, load 0.6–0.8 from another job): LUT16
-//! 0.39–0.41 µs per pair, LUT128 29 µs. Of the latter, the summary is
+//! 0.39–0.40 µs per pair, LUT128 26–27.5 µs. Of the latter, the summary is
 //! 3.7 µs on a random table (2⁷ levels per nat: four lookups per term, no
 //! chunk negligible) and 2.2 µs on the synthetic LUT128 (2⁵ levels per
 //! nat, nearly every chunk below the 31-nat flush, so mostly the passes
 //! over the 64 KiB of levels); the vote is the rest, about 2 µs of it
-//! from table rows outside L2 (the same pair repeated takes 27 µs).
+//! from table rows outside L2 (the same pair repeated is that much faster).
 
 use dataset::RelativePose;
 
@@ -51,7 +53,7 @@ pub const MAX_CORRESPONDENCES: usize = 65_536;
 
 /// Correspondences summed in 16-bit integers before they are moved into the
 /// 32-bit sums: `255 · 257 = 65535 = u16::MAX`.
-const BLOCK: usize = 257;
+pub(crate) const BLOCK: usize = 257;
 
 /// The LUT measure's result for one pair.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -4,7 +4,8 @@
 
 use std::arch::x86_64::{
     __m512, __m512i, _mm512_add_epi16, _mm512_add_pd, _mm512_add_ps, _mm512_castps512_ps256,
-    _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask, _mm512_cvtps_pd, _mm512_extractf32x8_ps,
+    _mm512_castsi512_si256, _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask,
+    _mm512_cvtepu16_epi32, _mm512_cvtps_pd, _mm512_extractf32x8_ps, _mm512_extracti64x4_epi64,
     _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_blend_epi8, _mm512_mask_mov_epi32,
     _mm512_maskz_mov_ps, _mm512_max_epi32, _mm512_min_epi32, _mm512_min_epu32, _mm512_mul_ps,
     _mm512_permutex2var_epi16, _mm512_permutex2var_epi64, _mm512_permutex2var_ps,
@@ -15,7 +16,7 @@ use std::arch::x86_64::{
 };
 
 use super::{
-    LevelExp, LutScratch, SUM_GROUP, SUM_LANES, Slabs, Stream, Summary, add_block_generic,
+    BLOCK, LevelExp, LutScratch, SUM_GROUP, SUM_LANES, Slabs, Stream, Summary, add_block_generic,
     exp_tables, finish_summary, fold_lanes, shifts, summarise_rotation, vote_blocks,
 };
 use crate::BinnedCorrespondence;
@@ -53,12 +54,58 @@ pub(super) fn rotation(
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 pub(super) fn vote(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &mut LutScratch) {
     let n = slabs.n;
+    if n == 128 && corr.len() <= BLOCK {
+        // One block: its sums go straight into the levels, without a 16-bit
+        // grid to clear, fill and convert.
+        scratch.levels.clear();
+        scratch.levels.reserve(n * n);
+        let out = BlockSums::Levels(&mut scratch.levels);
+        add_block_128(slabs, corr, out, &mut scratch.streams);
+        return;
+    }
     // The closure inherits this function's target features.
     vote_blocks(n, corr, scratch, |block, acc, streams| match n {
         16 => add_block_16(slabs, block, acc),
-        128 => add_block_128(slabs, block, acc, streams),
+        128 => add_block_128(slabs, block, BlockSums::Add(acc), streams),
         _ => add_block_generic(n, slabs, block, acc),
     });
+}
+
+/// Where the N = 128 kernel puts a block's cost sums.
+enum BlockSums<'a> {
+    /// Added into a 16-bit grid, one block of several (see `vote_blocks`).
+    Add(&'a mut [u16]),
+    /// Appended, negated and widened, to empty level sums: the only block.
+    Levels(&'a mut Vec<i32>),
+}
+
+impl BlockSums<'_> {
+    /// Puts the sums of grid cells `at..at + 32` (in order: the levels are
+    /// appended row by row, Θ ascending).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+    fn put(&mut self, at: usize, sums: __m512i) {
+        match self {
+            BlockSums::Add(acc) => add_to(acc, at, sums),
+            BlockSums::Levels(levels) => {
+                debug_assert_eq!(levels.len(), at, "cells in order");
+                let zero = _mm512_setzero_si512();
+                let halves = [
+                    _mm512_cvtepu16_epi32(_mm512_castsi512_si256(sums)),
+                    _mm512_cvtepu16_epi32(_mm512_extracti64x4_epi64::<1>(sums)),
+                ];
+                let mut negated = [0i32; 32];
+                for (k, half) in halves.into_iter().enumerate() {
+                    let chunk = &mut negated[16 * k..16 * (k + 1)];
+                    // SAFETY: `chunk` holds 16 writable i32; unaligned store.
+                    unsafe {
+                        _mm512_storeu_si512(chunk.as_mut_ptr().cast(), _mm512_sub_epi32(zero, half))
+                    }
+                }
+                levels.extend_from_slice(&negated);
+            }
+        }
+    }
 }
 
 /// A 64-byte vector from `bytes[at..at + 64]`.
@@ -106,7 +153,7 @@ fn bytes_vector(bytes: &[u8; 64]) -> __m512i {
 fn add_block_128(
     slabs: &Slabs<'_>,
     corr: &[BinnedCorrespondence],
-    acc: &mut [u16],
+    mut out: BlockSums<'_>,
     streams: &mut Vec<Stream>,
 ) {
     const N: usize = 128;
@@ -176,12 +223,8 @@ fn add_block_128(
                 let (all, odd) = (sums[2 * h], sums[2 * h + 1]);
                 let even = _mm512_sub_epi16(all, _mm512_slli_epi16::<8>(odd));
                 let at = (phi0 + j) * N + 64 * h;
-                add_to(acc, at, _mm512_permutex2var_epi16(even, first_pairs, odd));
-                add_to(
-                    acc,
-                    at + 32,
-                    _mm512_permutex2var_epi16(even, second_pairs, odd),
-                );
+                out.put(at, _mm512_permutex2var_epi16(even, first_pairs, odd));
+                out.put(at + 32, _mm512_permutex2var_epi16(even, second_pairs, odd));
             }
         }
     }
