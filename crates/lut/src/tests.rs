@@ -370,9 +370,16 @@ fn level_exp_terms_are_within_their_bound_of_f64_exp() {
     for s in -16..=14 {
         let scale = f64::from(s).exp2();
         let exp = crate::vote::LevelExp::new(scale);
-        // Two lookups and a product for up to 2⁵ levels per nat, four and
-        // three products above.
-        let bound = if s <= 5 { 3.0 * ulp } else { 7.0 * ulp };
+        // Two lookups and a product for up to 2⁵ levels per nat, three and
+        // two up to 2¹⁰, four and three above: each entry and product
+        // rounds once.
+        let bound = if s <= 5 {
+            3.0 * ulp
+        } else if s <= 10 {
+            5.0 * ulp
+        } else {
+            7.0 * ulp
+        };
         let shift = -7;
         for d in 0..(31i32 << s.max(0)) + 100 {
             let x = f64::from(d) / scale;

@@ -32,13 +32,15 @@
 //! bit.
 //!
 //! Measured on the development machine (Sapphire-Rapids-class Xeon, one
-//! core, 50 random correspondences, load 0.6–0.8 from another job): LUT16
-//! 0.39–0.40 µs per pair, LUT128 26–27.5 µs. Of the latter, the summary is
-//! 3.7 µs on a random table (2⁷ levels per nat: four lookups per term, no
-//! chunk negligible) and 2.2 µs on the synthetic LUT128 (2⁵ levels per
-//! nat, nearly every chunk below the 31-nat flush, so mostly the passes
-//! over the 64 KiB of levels); the vote is the rest, about 2 µs of it
-//! from table rows outside L2 (the same pair repeated is that much faster).
+//! core, 50 random correspondences, load 0.7–1.0 from another job): LUT16
+//! 0.39–0.41 µs per pair, LUT128 26.4–27.1 µs. Of the latter, the summary
+//! is 3.3–3.8 µs on a random table (2⁷ levels per nat: three lookups per
+//! term, no chunk negligible) and 2.0 µs on the synthetic LUT128 (2⁵
+//! levels per nat, nearly every chunk below the 31-nat flush, so mostly the
+//! passes over the 64 KiB of levels); the vote is the rest, about 2 µs of
+//! it from table rows outside L2 (the same pair repeated is that much
+//! faster) and about 8 µs from rows outside L1 (50 copies of one
+//! correspondence, whose slab stays in L1, take 18 µs).
 
 use dataset::RelativePose;
 
@@ -517,23 +519,24 @@ pub(crate) const SUM_GROUP: usize = 4;
 
 /// `exp(−d / scale)` for integer level differences `d ≥ 0`, the terms of
 /// [`rest_sum`], by table lookups: with `scale = 2^s`, `d` is written in
-/// fixed point as `x = d / 2^s` nats with `F` fractional bits (`F = 5`
-/// for `s ≤ 5`, the usual case, 2⁵ levels per nat for a range of 5 nats;
-/// `F = 15` for `s ≤ 14`, the largest scale), capped at 31 nats, and split
-/// into 5-bit digits: `x = h + Σ_k m_k 2^{−5k}`, so
-/// `exp(−x) = E[h] · Π_k L_k[m_k]` with 32-entry tables ([`exp_tables`]):
-/// two lookups and one product for `F = 5`, four and three for `F = 15`.
-/// A 32-entry f32 table is two AVX-512 registers, one `vpermt2ps` per 16
-/// lookups, so a term costs about as many instructions as the polynomial
-/// of [`exp_non_positive`] has steps.
+/// fixed point as `x = d / 2^s` nats with `F` fractional bits, the least
+/// multiple of 5 that is at least `s` (`F = 5` for `s ≤ 5`, the usual case,
+/// 2⁵ levels per nat for a range of 5 nats; `F = 10` up to `s = 10`, `F =
+/// 15` up to the largest scale, 2¹⁴), capped at 31 nats, and split into
+/// 5-bit digits: `x = h + Σ_k m_k 2^{−5k}`, so `exp(−x) = E[h] · Π_k
+/// L_k[m_k]` with 32-entry tables ([`exp_tables`]): `1 + F / 5` lookups and
+/// `F / 5` products. A 32-entry f32 table is two AVX-512 registers, one
+/// `vpermt2ps` per 16 lookups, so a term costs 8 (`F = 5`) to 13 (`F = 15`)
+/// vector instructions, against about 25 for the polynomial of
+/// [`exp_non_positive`].
 ///
 /// Error: each table entry is `exp` rounded to the nearest f32 (within
 /// 2⁻²⁴ relative) and each product rounds once more, so a term is within
-/// `3 · 2⁻²⁴ = 1.8e-7` relative of `exp(−d / scale)` for `F = 5` and
-/// `7 · 2⁻²⁴ = 4.2e-7` for `F = 15` (the polynomial: 1.2e-7). Terms of 31
-/// nats and more are 0 (`E[31] = 0`), an absolute error under
-/// `e^{−31} = 3.5e-14` each, at most `N² e^{−31} ≤ 2.3e-9` on a sum that
-/// is at least 1 (N ≤ 256), so on λ.
+/// `(1 + 2F / 5) · 2⁻²⁴` relative of `exp(−d / scale)`: 1.8e-7 for `F = 5`
+/// (1.15e-7 measured over every `d`), 3.0e-7 for `F = 10`, 4.2e-7 for `F =
+/// 15` (the polynomial: 1.2e-7). Terms of 31 nats and more are 0 (`E[31] =
+/// 0`), an absolute error under `e^{−31} = 3.5e-14` each, at most `N²
+/// e^{−31} ≤ 2.3e-9` on a sum that is at least 1 (N ≤ 256), so on λ.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct LevelExp {
     /// The smallest `d` whose term is 0 (`x ≥ 31` nats); differences are
@@ -541,8 +544,8 @@ pub(crate) struct LevelExp {
     zero_from: u32,
     /// `F − s`: `d << shift` is `x` with `F` fractional bits.
     shift: u32,
-    /// `F = 15`: four digits; else `F = 5`, two.
-    fine: bool,
+    /// `1 + F / 5`: 2, 3 or 4.
+    digits: u32,
 }
 
 /// The tables of [`LevelExp`], each entry `exp` rounded to the nearest f32
@@ -618,8 +621,14 @@ impl LevelExp {
         );
         // Its exponent field, unbiased: exact, no `log2` call.
         let s = (((scale.to_bits() >> 52) & 0x7FF) as i32 - 1023).clamp(-16, 14);
-        let fine = s > 5;
-        let fraction_bits = if fine { 15 } else { 5 };
+        let digits = if s <= 5 {
+            2
+        } else if s <= 10 {
+            3
+        } else {
+            4
+        };
+        let fraction_bits = 5 * (digits as i32 - 1);
         // ceil(31 · 2^s): the first d with x ≥ 31.
         let zero_from = if s >= 0 {
             31 << s
@@ -631,7 +640,7 @@ impl LevelExp {
             // 0 ..= 21; `zero_from << shift` is 31 · 2^F for s ≥ 0 and at
             // most 992 + 2²¹ for s < 0, below 2³².
             shift: (fraction_bits - s) as u32,
-            fine,
+            digits,
         }
     }
 
@@ -653,12 +662,14 @@ impl LevelExp {
         use exp_tables::*;
         let x = self.fixed(v, shift);
         let digit = |at: u32| (x >> at) as usize & 31;
-        if self.fine {
-            let h = (x >> 15).min(31) as usize;
-            ((HI[h] * L5[digit(10)]) * L10[digit(5)]) * L15[digit(0)]
-        } else {
-            let h = (x >> 5).min(31) as usize;
-            HI[h] * L5[digit(0)]
+        let fraction_bits = 5 * (self.digits - 1);
+        // `min`: for s < 0 the capped x can pass 31 nats.
+        let h = (x >> fraction_bits).min(31) as usize;
+        let p = HI[h] * L5[digit(fraction_bits - 5)];
+        match self.digits {
+            2 => p,
+            3 => p * L10[digit(0)],
+            _ => (p * L10[digit(5)]) * L15[digit(0)],
         }
     }
 
@@ -669,10 +680,10 @@ impl LevelExp {
         (i64::from(shift) - i64::from(self.zero_from) + 1).max(i64::from(i32::MIN)) as i32
     }
 
-    /// `F = 15`.
+    /// `1 + F / 5`.
     #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
-    pub(crate) fn fine(self) -> bool {
-        self.fine
+    pub(crate) fn digits(self) -> u32 {
+        self.digits
     }
 
     /// `(zero_from, shift)` for the vector copies.

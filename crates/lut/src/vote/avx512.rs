@@ -449,13 +449,13 @@ impl Tables {
     }
 }
 
-/// `LevelExp::term` on 16 lanes, the same integers and the same products in
-/// the same order, so each lane is bit-identical to it. `shift_v`,
-/// `zero_from` and `bits` hold the shift level, `LevelExp`'s cap and its
-/// left shift in every lane.
+/// `LevelExp::term` on 16 lanes for `LevelExp::digits() == DIGITS`, the
+/// same integers and the same products in the same order, so each lane is
+/// bit-identical to it. `shift_v`, `zero_from` and `bits` hold the shift
+/// level, `LevelExp`'s cap and its left shift in every lane.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn terms16<const FINE: bool>(
+fn terms16<const DIGITS: u32>(
     v: __m512i,
     shift_v: __m512i,
     zero_from: __m512i,
@@ -468,16 +468,27 @@ fn terms16<const FINE: bool>(
     // capped like a large one.
     let d = _mm512_min_epu32(_mm512_sub_epi32(shift_v, v), zero_from);
     let x = _mm512_sllv_epi32(d, bits);
-    if FINE {
-        let p = _mm512_mul_ps(
-            look(&t.hi, _mm512_srli_epi32::<15>(x)),
-            look(&t.l5, _mm512_srli_epi32::<10>(x)),
-        );
-        let p = _mm512_mul_ps(p, look(&t.l10, _mm512_srli_epi32::<5>(x)));
-        _mm512_mul_ps(p, look(&t.l15, x))
-    } else {
-        let h = _mm512_min_epu32(_mm512_srli_epi32::<5>(x), _mm512_set1_epi32(31));
-        _mm512_mul_ps(look(&t.hi, h), look(&t.l5, x))
+    match DIGITS {
+        2 => {
+            let h = _mm512_min_epu32(_mm512_srli_epi32::<5>(x), _mm512_set1_epi32(31));
+            _mm512_mul_ps(look(&t.hi, h), look(&t.l5, x))
+        }
+        // For s > 5 the capped x is at most 31 nats: h needs no clamp.
+        3 => {
+            let p = _mm512_mul_ps(
+                look(&t.hi, _mm512_srli_epi32::<10>(x)),
+                look(&t.l5, _mm512_srli_epi32::<5>(x)),
+            );
+            _mm512_mul_ps(p, look(&t.l10, x))
+        }
+        _ => {
+            let p = _mm512_mul_ps(
+                look(&t.hi, _mm512_srli_epi32::<15>(x)),
+                look(&t.l5, _mm512_srli_epi32::<10>(x)),
+            );
+            let p = _mm512_mul_ps(p, look(&t.l10, _mm512_srli_epi32::<5>(x)));
+            _mm512_mul_ps(p, look(&t.l15, x))
+        }
     }
 }
 
@@ -488,17 +499,17 @@ fn terms16<const FINE: bool>(
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn rest_sum(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
-    if exp.fine() {
-        rest_sum_with::<true>(grid, skip, shift, exp)
-    } else {
-        rest_sum_with::<false>(grid, skip, shift, exp)
+    match exp.digits() {
+        2 => rest_sum_with::<2>(grid, skip, shift, exp),
+        3 => rest_sum_with::<3>(grid, skip, shift, exp),
+        _ => rest_sum_with::<4>(grid, skip, shift, exp),
     }
 }
 
-/// [`rest_sum`] for `LevelExp::fine() == FINE`.
+/// [`rest_sum`] for `LevelExp::digits() == DIGITS`.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn rest_sum_with<const FINE: bool>(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
+fn rest_sum_with<const DIGITS: u32>(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
     let body = grid.len() - grid.len() % SUM_LANES;
     let negligible = _mm512_set1_epi32(exp.negligible_below(shift));
     let tables = Tables::new();
@@ -534,7 +545,7 @@ fn rest_sum_with<const FINE: bool>(grid: &[i32], skip: usize, shift: i32, exp: L
         let mut t = [_mm512_setzero_ps(); SUM_GROUP];
         for (j, (t, &v)) in t.iter_mut().zip(&v).enumerate() {
             // Called directly: a closure here is not inlined.
-            let terms = terms16::<FINE>(v, shift_v, zero_from, bits, &tables);
+            let terms = terms16::<DIGITS>(v, shift_v, zero_from, bits, &tables);
             // Per chunk, with a constant index: a computed one would send
             // the four terms through the stack.
             *t = without_skip(at + j * SUM_LANES, terms);
@@ -545,7 +556,7 @@ fn rest_sum_with<const FINE: bool>(grid: &[i32], skip: usize, shift: i32, exp: L
         ));
     }
     for at in (groups..body).step_by(SUM_LANES) {
-        let t = terms16::<FINE>(load_i32(grid, at), shift_v, zero_from, bits, &tables);
+        let t = terms16::<DIGITS>(load_i32(grid, at), shift_v, zero_from, bits, &tables);
         add(without_skip(at, t));
     }
     let mut lanes = [0f64; SUM_LANES];
@@ -580,10 +591,10 @@ mod tests {
             _mm512_set1_epi32(bits as i32),
             Tables::new(),
         );
-        let t = if exp.fine() {
-            terms16::<true>(args.0, args.1, args.2, args.3, &args.4)
-        } else {
-            terms16::<false>(args.0, args.1, args.2, args.3, &args.4)
+        let t = match exp.digits() {
+            2 => terms16::<2>(args.0, args.1, args.2, args.3, &args.4),
+            3 => terms16::<3>(args.0, args.1, args.2, args.3, &args.4),
+            _ => terms16::<4>(args.0, args.1, args.2, args.3, &args.4),
         };
         let mut out = [0f32; 16];
         // SAFETY: `out` holds 16 writable f32.
