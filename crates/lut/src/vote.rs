@@ -261,7 +261,63 @@ fn score_avx2(
     scale: f64,
 ) -> Summary {
     vote_generic(slabs, corr, scratch);
-    summarise(slabs.n, &scratch.levels, scale)
+    summarise_using(
+        slabs.n,
+        &scratch.levels,
+        scale,
+        |values, terms, shift, exp| {
+            // The closure inherits this function's AVX2.
+            fill_terms_avx2(exp, values, terms, shift)
+        },
+    )
+}
+
+/// [`LevelExp::fill_terms`] with AVX2 gathers from the tables (which the
+/// compiler does not emit by itself), 8 lanes at a time, then the tail;
+/// the same indices and products, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn fill_terms_avx2(exp: LevelExp, values: &[i32], terms: &mut [f32], shift: i32) {
+    use exp_tables::{HI, L5, L10, L15};
+    use std::arch::x86_64::{
+        __m256i, _mm256_and_si256, _mm256_i32gather_ps, _mm256_loadu_si256, _mm256_min_epu32,
+        _mm256_mul_ps, _mm256_set1_epi32, _mm256_sllv_epi32, _mm256_srlv_epi32, _mm256_storeu_ps,
+        _mm256_sub_epi32,
+    };
+    let (zero_from, bits) = exp.parts();
+    let digits = exp.digits();
+    let fraction_bits = 5 * (digits - 1);
+    // The cap is below 2³¹ and the shifts below 32 (see `LevelExp::new`).
+    let shift_v = _mm256_set1_epi32(shift);
+    let zero_from = _mm256_set1_epi32(zero_from as i32);
+    let bits = _mm256_set1_epi32(bits as i32);
+    let mask = _mm256_set1_epi32(31);
+    let look = |table: &[f32; 32], index: __m256i| {
+        // SAFETY: every index is masked or clamped to 0..32, inside `table`.
+        unsafe { _mm256_i32gather_ps::<4>(table.as_ptr(), index) }
+    };
+    let chunks = values.len() / 8;
+    for (v8, t8) in values.chunks_exact(8).zip(terms.chunks_exact_mut(8)) {
+        // SAFETY: `v8` holds 8 readable i32; unaligned load.
+        let v = unsafe { _mm256_loadu_si256(v8.as_ptr().cast()) };
+        let d = _mm256_min_epu32(_mm256_sub_epi32(shift_v, v), zero_from);
+        let x = _mm256_sllv_epi32(d, bits);
+        let digit =
+            |at: u32| _mm256_and_si256(_mm256_srlv_epi32(x, _mm256_set1_epi32(at as i32)), mask);
+        let h = _mm256_min_epu32(
+            _mm256_srlv_epi32(x, _mm256_set1_epi32(fraction_bits as i32)),
+            mask,
+        );
+        let p = _mm256_mul_ps(look(&HI, h), look(&L5, digit(fraction_bits - 5)));
+        let p = match digits {
+            2 => p,
+            3 => _mm256_mul_ps(p, look(&L10, digit(0))),
+            _ => _mm256_mul_ps(_mm256_mul_ps(p, look(&L10, digit(5))), look(&L15, digit(0))),
+        };
+        // SAFETY: `t8` holds 8 writable f32; unaligned store.
+        unsafe { _mm256_storeu_ps(t8.as_mut_ptr(), p) }
+    }
+    exp.fill_terms(&values[8 * chunks..], &mut terms[8 * chunks..], shift);
 }
 
 /// The vote in blocks of [`BLOCK`] correspondences: `add_block` adds one
@@ -659,17 +715,44 @@ impl LevelExp {
     /// `v > shift`, where it is not used).
     #[inline(always)]
     pub(crate) fn term(self, v: i32, shift: i32) -> f32 {
+        match self.digits {
+            2 => self.term_with::<2>(v, shift),
+            3 => self.term_with::<3>(v, shift),
+            _ => self.term_with::<4>(v, shift),
+        }
+    }
+
+    /// [`term`](Self::term) for `digits == DIGITS`: a loop over it has no
+    /// branch, so it vectorises (with gathers for the lookups).
+    #[inline(always)]
+    fn term_with<const DIGITS: u32>(self, v: i32, shift: i32) -> f32 {
         use exp_tables::*;
         let x = self.fixed(v, shift);
         let digit = |at: u32| (x >> at) as usize & 31;
-        let fraction_bits = 5 * (self.digits - 1);
+        let fraction_bits = 5 * (DIGITS - 1);
         // `min`: for s < 0 the capped x can pass 31 nats.
         let h = (x >> fraction_bits).min(31) as usize;
         let p = HI[h] * L5[digit(fraction_bits - 5)];
-        match self.digits {
+        match DIGITS {
             2 => p,
             3 => p * L10[digit(0)],
             _ => (p * L10[digit(5)]) * L15[digit(0)],
+        }
+    }
+
+    /// `terms[i] = term(values[i], shift)`, with the digit count fixed
+    /// outside the loop so that it vectorises.
+    #[inline(always)]
+    pub(crate) fn fill_terms(self, values: &[i32], terms: &mut [f32], shift: i32) {
+        fn fill<const DIGITS: u32>(exp: LevelExp, values: &[i32], terms: &mut [f32], shift: i32) {
+            for (t, &v) in terms.iter_mut().zip(values) {
+                *t = exp.term_with::<DIGITS>(v, shift);
+            }
+        }
+        match self.digits {
+            2 => fill::<2>(self, values, terms, shift),
+            3 => fill::<3>(self, values, terms, shift),
+            _ => fill::<4>(self, values, terms, shift),
         }
     }
 
@@ -713,8 +796,15 @@ pub(crate) fn fold_lanes(lanes: &[f64; SUM_LANES]) -> f64 {
 /// [`SUM_GROUP`] chunks of [`SUM_LANES`] added in f32, then into f64 sums
 /// over fixed lanes, the lanes by [`fold_lanes`], then the tail, so the
 /// result does not depend on the vector width.
+/// `fill` computes the terms of a group (see [`summarise_using`]).
 #[inline(always)]
-fn rest_sum(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
+fn rest_sum(
+    grid: &[i32],
+    skip: usize,
+    shift: i32,
+    exp: LevelExp,
+    fill: impl Fn(&[i32], &mut [f32], i32, LevelExp),
+) -> f64 {
     // Terms below this are exact zeros: skipping them changes nothing.
     let negligible = exp.negligible_below(shift);
     let term = |i: usize, v: i32| {
@@ -730,9 +820,7 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
         }
         // All terms first (this loop vectorises), then the skipped one out.
         let mut t = [0f32; SUM_GROUP * SUM_LANES];
-        for (t, &v) in t.iter_mut().zip(values) {
-            *t = exp.term(v, shift);
-        }
+        fill(values, &mut t, shift, exp);
         if let Some(t) = skip.checked_sub(g * group).and_then(|i| t.get_mut(i)) {
             *t = 0.0;
         }
@@ -759,6 +847,20 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
 /// every other pose is hundreds of nats below the best one.
 #[inline(always)]
 pub(crate) fn summarise(n: usize, grid: &[i32], scale: f64) -> Summary {
+    summarise_using(n, grid, scale, |values, terms, shift, exp| {
+        exp.fill_terms(values, terms, shift)
+    })
+}
+
+/// [`summarise`] with `fill` computing the terms of [`rest_sum`]'s groups
+/// (as [`LevelExp::fill_terms`] does, bit for bit).
+#[inline(always)]
+fn summarise_using(
+    n: usize,
+    grid: &[i32],
+    scale: f64,
+    fill: impl Fn(&[i32], &mut [f32], i32, LevelExp),
+) -> Summary {
     let max = max_of(grid);
     let row = grid
         .chunks_exact(n)
@@ -771,7 +873,7 @@ pub(crate) fn summarise(n: usize, grid: &[i32], scale: f64) -> Summary {
     let argmax = row * n + column;
     let second = max_of(&grid[..argmax]).max(max_of(&grid[argmax + 1..]));
     finish_summary(argmax, max, second, scale, |exp| {
-        rest_sum(grid, argmax, second, exp)
+        rest_sum(grid, argmax, second, exp, fill)
     })
 }
 
