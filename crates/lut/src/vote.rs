@@ -723,7 +723,7 @@ impl LevelExp {
     }
 
     /// [`term`](Self::term) for `digits == DIGITS`: a loop over it has no
-    /// branch, so it vectorises (with gathers for the lookups).
+    /// branch on the digit count.
     #[inline(always)]
     fn term_with<const DIGITS: u32>(self, v: i32, shift: i32) -> f32 {
         use exp_tables::*;
@@ -741,7 +741,8 @@ impl LevelExp {
     }
 
     /// `terms[i] = term(values[i], shift)`, with the digit count fixed
-    /// outside the loop so that it vectorises.
+    /// outside the loop (no branch per term; the lookups stay scalar, the
+    /// AVX2 kernel uses [`fill_terms_avx2`]'s gathers instead).
     #[inline(always)]
     pub(crate) fn fill_terms(self, values: &[i32], terms: &mut [f32], shift: i32) {
         fn fill<const DIGITS: u32>(exp: LevelExp, values: &[i32], terms: &mut [f32], shift: i32) {
