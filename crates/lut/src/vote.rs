@@ -32,8 +32,8 @@
 //! bit.
 //!
 //! Measured on the development machine (Sapphire-Rapids-class Xeon, one
-//! core, 50 random correspondences, load 0.7–1.0 from another job): LUT16
-//! 0.39–0.41 µs per pair, LUT128 26.4–27.1 µs. Of the latter, the summary
+//! core, 50 random correspondences, load 0.9–1.1 from another job): LUT16
+//! 0.37–0.40 µs per pair, LUT128 25.0–26.1 µs. Of the latter, the summary
 //! is 3.3–3.8 µs on a random table (2⁷ levels per nat: three lookups per
 //! term, no chunk negligible) and 2.0 µs on the synthetic LUT128 (2⁵
 //! levels per nat, nearly every chunk below the 31-nat flush, so mostly the
