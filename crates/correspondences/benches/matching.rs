@@ -1,14 +1,20 @@
 //! Matching cost per pair of unit-normalised 32-d descriptors (the `surf32`
 //! shape), one thread: `match/surf32_500x500` (the size) and
 //! `match/surf32_150x150` (the mean keypoint count of the real images is about
-//! 130) for the fast matcher, `match/surf32_500x500_naive` for the exact
-//! reference, for the ratio; `…_prepared` for [`match_prepared`] on sets
-//! prepared once outside the loop (as when one image is matched against
-//! many).
+//! 130) for the fast matcher with its default f32 first pass,
+//! `match/surf32_500x500_naive` for the exact reference, for the ratio;
+//! `…_int8` with the int8 first pass and `…_int8_prepared` for
+//! [`match_prepared`] on sets quantised once outside the loop (as when one
+//! image is matched against many).
+//!
+//! The rows are uniform random directions, half of `b` noisy copies of rows
+//! of `a`: nearest neighbours are far better separated than between SURF
+//! descriptors of real images, which flatters the int8 pass (see
+//! `FirstPass::Int8`).
 
 use correspondences::{
-    DescriptorSet, MatchConfig, PreparedDescriptors, match_descriptors, match_descriptors_naive,
-    match_prepared,
+    DescriptorSet, FirstPass, MatchConfig, PreparedDescriptors, match_descriptors,
+    match_descriptors_naive, match_prepared,
 };
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
@@ -49,9 +55,19 @@ fn bench(c: &mut Criterion) {
         group.bench_function(format!("surf32_{rows}x{rows}"), |bench| {
             bench.iter(|| match_descriptors(&sa, &sb, &config).expect("valid"))
         });
-        let (pa, pb) = (PreparedDescriptors::new(&sa), PreparedDescriptors::new(&sb));
-        group.bench_function(format!("surf32_{rows}x{rows}_prepared"), |bench| {
-            bench.iter(|| match_prepared(&pa, &pb, &config).expect("valid"))
+        let int8 = MatchConfig {
+            first_pass: FirstPass::Int8,
+            ..config
+        };
+        group.bench_function(format!("surf32_{rows}x{rows}_int8"), |bench| {
+            bench.iter(|| match_descriptors(&sa, &sb, &int8).expect("valid"))
+        });
+        let (pa, pb) = (
+            PreparedDescriptors::new(&sa, FirstPass::Int8),
+            PreparedDescriptors::new(&sb, FirstPass::Int8),
+        );
+        group.bench_function(format!("surf32_{rows}x{rows}_int8_prepared"), |bench| {
+            bench.iter(|| match_prepared(&pa, &pb, &int8).expect("valid"))
         });
     }
     let (a, b) = descriptors(500, 32);

@@ -307,13 +307,15 @@ impl Approx<'_> {
 #[cfg(test)]
 pub(crate) type Approximate = fn(&[f32], &[f32], usize) -> Approx<'static>;
 
-/// The approximate pass for this CPU: the int8 one where it applies (see
-/// [`vnni`]), else the best f32 kernel.
-pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Approx<'static> {
+/// The approximate pass for this CPU: with `int8`, the int8 one where it
+/// applies (see [`vnni`]); else, and otherwise, the best f32 kernel.
+pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize, int8: bool) -> Approx<'static> {
     #[cfg(target_arch = "x86_64")]
-    if let Some(approx) = vnni::approximate(a, b, dim) {
+    if int8 && let Some(approx) = vnni::approximate(a, b, dim) {
         return approx;
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = int8;
     approximate_f32(a, b, dim, approx_pass)
 }
 
@@ -325,14 +327,18 @@ pub(crate) struct PreparedSet {
 }
 
 impl PreparedSet {
-    /// Quantises and packs `data` (`dim` values a row) when this CPU runs
-    /// the int8 pass and the values are in its range.
-    pub(crate) fn new(data: &[f32], dim: usize) -> Self {
+    /// With `int8`, quantises and packs `data` (`dim` values a row) when
+    /// this CPU runs the int8 pass and the values are in its range.
+    pub(crate) fn new(data: &[f32], dim: usize, int8: bool) -> Self {
         #[cfg(not(target_arch = "x86_64"))]
-        let _ = (data, dim);
+        let _ = (data, dim, int8);
         Self {
             #[cfg(target_arch = "x86_64")]
-            int8: vnni::Prepared::new(data, dim),
+            int8: if int8 {
+                vnni::Prepared::new(data, dim)
+            } else {
+                None
+            },
         }
     }
 

@@ -12,11 +12,12 @@
 //!   check, see [`match_descriptors`] for the exact semantics (ties, fewer
 //!   than two candidates). The chapter does not say how it matched; these
 //!   rules are the spec's. [`match_descriptors_naive`] is the exact reference
-//!   the fast path is tested against. The fast path's first pass runs on
-//!   8-bit quantised descriptors (Intel AMX tiles or AVX-512 VNNI) or in
-//!   f32, chosen at run time, with exact re-checks of every close decision; for one image
-//!   matched against many, [`PreparedDescriptors`] quantises it once and
-//!   [`match_prepared`] gives the same matches.
+//!   the fast path is tested against. The fast path's first pass
+//!   ([`FirstPass`]) runs in f32 (AVX-512, AVX2+FMA or portable, chosen at
+//!   run time; the default) or on 8-bit quantised descriptors (Intel AMX
+//!   tiles or AVX-512 VNNI), with exact re-checks of every close decision;
+//!   for one image matched against many, [`PreparedDescriptors`] prepares
+//!   it once and [`match_prepared`] gives the same matches.
 //! * Storage: [`CorrespondenceStore`] keeps the matches of a pair list in
 //!   checksummed, memory-mapped chunk files under a folder named by the
 //!   [`StoreKey`] hash; interrupted runs resume and corrupt chunks are redone.
@@ -46,8 +47,8 @@ mod pairs;
 mod store;
 
 pub use matcher::{
-    DescriptorSet, Match, MatchConfig, PreparedDescriptors, exact_distance_sq, match_descriptors,
-    match_descriptors_naive, match_prepared,
+    DescriptorSet, FirstPass, Match, MatchConfig, PreparedDescriptors, exact_distance_sq,
+    match_descriptors, match_descriptors_naive, match_prepared,
 };
 pub use pairs::{all_pairs, every_kth, pair_count, sample_pairs};
 pub use store::{

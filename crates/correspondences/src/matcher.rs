@@ -94,6 +94,28 @@ pub struct MatchConfig {
     /// Compare only descriptors whose Laplacian signs agree (SURF's fast
     /// indexing); both sets must then carry signs. Default false.
     pub laplacian_gating: bool,
+    /// The approximate first pass whose decisions exact distances re-check
+    /// (the result is the same either way). Default `f32`.
+    pub first_pass: FirstPass,
+}
+
+/// The approximate distance pass of the fast matcher. Both give exactly the
+/// naive matcher's result; they differ in speed, depending on the data.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FirstPass {
+    /// Blocked f32 distances (AVX-512, AVX2+FMA or portable), error bound
+    /// about 1e-6 on unit rows: almost no decision needs a re-check.
+    #[default]
+    F32,
+    /// int8 codes multiplied with AMX or AVX-512 VNNI where the CPU has
+    /// them (else f32), error bound about 0.02 on unit rows. Faster where
+    /// nearest neighbours are well separated (random rows: 500 × 500 in
+    /// about half the f32 time), but on SURF descriptors of real or
+    /// rendered images most rows have several columns within the bound and
+    /// need exact re-checks: a 213 × 226 pair of rendered panoramas took
+    /// 275 µs instead of 44 µs with `f32`.
+    Int8,
 }
 
 impl Default for MatchConfig {
@@ -102,6 +124,7 @@ impl Default for MatchConfig {
             ratio: 0.8,
             mutual_check: true,
             laplacian_gating: false,
+            first_pass: FirstPass::F32,
         }
     }
 }
@@ -404,9 +427,10 @@ fn merge_signs(parts: [(Vec<Match>, &[u32], &[u32]); 2]) -> Vec<Match> {
 }
 
 /// A descriptor set prepared once for matching against many others with
-/// [`match_prepared`]: quantised and packed for the int8 pass (when the CPU
-/// runs it), as a whole and, when the set has Laplacian signs, per sign for
-/// `laplacian_gating`. Matching a pair of prepared sets skips the
+/// [`match_prepared`]: with [`FirstPass::Int8`], quantised and packed for
+/// the int8 pass (when the CPU runs it), as a whole and, when the set has
+/// Laplacian signs, per sign for `laplacian_gating`; with
+/// [`FirstPass::F32`], only split by sign. Matching a pair of prepared sets skips the
 /// quantisation, about a sixth of [`match_descriptors`]'s time on 500 × 500
 /// `surf32` rows and a quarter on 150 × 150 (benchmark `match/…_prepared`).
 /// Holds about 2 · rows · dim bytes of codes per packing, plus a copy of the
@@ -422,18 +446,19 @@ pub struct PreparedDescriptors<'a> {
 type SignPart = (Vec<u32>, Vec<f32>, kernel::PreparedSet);
 
 impl<'a> PreparedDescriptors<'a> {
-    /// Prepares `set`.
-    pub fn new(set: &DescriptorSet<'a>) -> Self {
+    /// Prepares `set` for the first pass `first_pass`.
+    pub fn new(set: &DescriptorSet<'a>, first_pass: FirstPass) -> Self {
+        let int8 = first_pass == FirstPass::Int8;
         let by_sign = set.laplacian_positive.map(|signs| {
             [false, true].map(|sign| {
                 let (idx, data) = subset(set, signs, sign);
-                let packed = kernel::PreparedSet::new(&data, set.dim);
+                let packed = kernel::PreparedSet::new(&data, set.dim, int8);
                 (idx, data, packed)
             })
         });
         Self {
             set: *set,
-            whole: kernel::PreparedSet::new(set.data, set.dim),
+            whole: kernel::PreparedSet::new(set.data, set.dim, int8),
             by_sign,
         }
     }
@@ -443,9 +468,9 @@ impl<'a> PreparedDescriptors<'a> {
         &self.set
     }
 
-    /// Whether matches of this set take the int8 pass (this CPU has AVX-512
-    /// VNNI and the values are in range); otherwise they take the f32
-    /// kernels, with the same results.
+    /// Whether matches of this set take the int8 pass (prepared for it, this
+    /// CPU has AVX-512 VNNI and the values are in range); otherwise they
+    /// take the f32 kernels, with the same results.
     pub fn is_int8(&self) -> bool {
         self.whole.is_int8()
     }
@@ -491,7 +516,10 @@ fn subset(set: &DescriptorSet, signs: &[bool], sign: bool) -> (Vec<u32>, Vec<f32
 
 /// The fast matcher on two dense row-major sets (no gating).
 fn match_dense(a: &[f32], b: &[f32], dim: usize, config: &MatchConfig) -> Vec<Match> {
-    match_dense_with(a, b, dim, config, kernel::approximate)
+    let int8 = config.first_pass == FirstPass::Int8;
+    match_dense_with(a, b, dim, config, |x, y, d| {
+        kernel::approximate(x, y, d, int8)
+    })
 }
 
 /// [`match_dense`] with a given approximate pass (tests run every one the
@@ -823,32 +851,47 @@ mod tests {
             },
         ];
         let mut matched = 0;
-        for (dim, a, b) in &cases {
-            let signs = |n: usize| (0..n).map(|i| i % 3 != 0).collect::<Vec<bool>>();
-            let (la, lb) = (signs(a.len() / dim), signs(b.len() / dim));
-            let sa = DescriptorSet::new(a, *dim, Some(&la)).expect("valid");
-            let sb = DescriptorSet::new(b, *dim, Some(&lb)).expect("valid");
-            let (pa, pb) = (PreparedDescriptors::new(&sa), PreparedDescriptors::new(&sb));
-            for config in &configs {
-                let naive = match_descriptors_naive(&sa, &sb, config).expect("valid");
-                let prepared = match_prepared(&pa, &pb, config).expect("valid");
-                assert_eq!(prepared, naive, "dim {dim} {config:?}");
-                matched += prepared.len();
+        for first_pass in [FirstPass::F32, FirstPass::Int8] {
+            for (dim, a, b) in &cases {
+                let signs = |n: usize| (0..n).map(|i| i % 3 != 0).collect::<Vec<bool>>();
+                let (la, lb) = (signs(a.len() / dim), signs(b.len() / dim));
+                let sa = DescriptorSet::new(a, *dim, Some(&la)).expect("valid");
+                let sb = DescriptorSet::new(b, *dim, Some(&lb)).expect("valid");
+                let (pa, pb) = (
+                    PreparedDescriptors::new(&sa, first_pass),
+                    PreparedDescriptors::new(&sb, first_pass),
+                );
+                for config in &configs {
+                    let config = MatchConfig {
+                        first_pass,
+                        ..*config
+                    };
+                    let naive = match_descriptors_naive(&sa, &sb, &config).expect("valid");
+                    let prepared = match_prepared(&pa, &pb, &config).expect("valid");
+                    assert_eq!(prepared, naive, "dim {dim} {config:?}");
+                    let plain = match_descriptors(&sa, &sb, &config).expect("valid");
+                    assert_eq!(plain, naive, "dim {dim} {config:?}");
+                    matched += prepared.len();
+                }
             }
         }
         assert!(matched > 0);
         let (a, _) = related(80, 20, 0, 32, true);
         let sa = DescriptorSet::new(&a, 32, None).expect("valid");
         assert_eq!(
-            PreparedDescriptors::new(&sa).is_int8(),
+            PreparedDescriptors::new(&sa, FirstPass::Int8).is_int8(),
             kernel::approximations()
                 .iter()
                 .any(|(name, _)| *name == "vnni")
         );
+        assert!(!PreparedDescriptors::new(&sa, FirstPass::F32).is_int8());
         // Different dimensions are an error, as for match_descriptors.
         let c = [0.5f32; 7];
         let sc = DescriptorSet::new(&c, 7, None).expect("valid");
-        let (pa, pc) = (PreparedDescriptors::new(&sa), PreparedDescriptors::new(&sc));
+        let (pa, pc) = (
+            PreparedDescriptors::new(&sa, FirstPass::Int8),
+            PreparedDescriptors::new(&sc, FirstPass::Int8),
+        );
         assert!(match_prepared(&pa, &pc, &MatchConfig::default()).is_err());
     }
 }

@@ -106,7 +106,12 @@ fn prepare_images<'a>(
         .enumerate()
         .map(|(index, &used)| {
             let image = ImageId(u32::try_from(index).expect("image ids are u32"));
-            used.then(|| PreparedDescriptors::new(&descriptor_set(features, image, config)))
+            used.then(|| {
+                PreparedDescriptors::new(
+                    &descriptor_set(features, image, config),
+                    config.first_pass,
+                )
+            })
         })
         .collect()
 }
