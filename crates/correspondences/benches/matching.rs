@@ -10,7 +10,9 @@
 //! The rows are uniform random directions, half of `b` noisy copies of rows
 //! of `a`: nearest neighbours are far better separated than between SURF
 //! descriptors of real images, which flatters the int8 pass (see
-//! `FirstPass::Int8`).
+//! `FirstPass::Int8`). `match/surf32_rendered_213x226` (and `…_int8`)
+//! match the real `surf32` descriptors of two rendered panoramas about 30 cm
+//! apart (`benches/fixtures/`, see the README there).
 
 use correspondences::{
     DescriptorSet, FirstPass, MatchConfig, PreparedDescriptors, match_descriptors,
@@ -45,6 +47,14 @@ fn descriptors(rows: usize, dim: usize) -> (Vec<f32>, Vec<f32>) {
     (a, b)
 }
 
+/// Little-endian f32 values of a fixture file.
+fn floats(bytes: &[u8]) -> Vec<f32> {
+    bytes
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect()
+}
+
 fn bench(c: &mut Criterion) {
     let config = MatchConfig::default();
     let mut group = c.benchmark_group("match");
@@ -68,6 +78,27 @@ fn bench(c: &mut Criterion) {
         );
         group.bench_function(format!("surf32_{rows}x{rows}_int8_prepared"), |bench| {
             bench.iter(|| match_prepared(&pa, &pb, &int8).expect("valid"))
+        });
+    }
+    let (a, b) = (
+        floats(include_bytes!("fixtures/almere4_000.f32")),
+        floats(include_bytes!("fixtures/almere4_001.f32")),
+    );
+    let sa = DescriptorSet::new(&a, 32, None).expect("valid set");
+    let sb = DescriptorSet::new(&b, 32, None).expect("valid set");
+    assert_eq!((sa.rows(), sb.rows()), (213, 226));
+    for (id, config) in [
+        ("surf32_rendered_213x226", config),
+        (
+            "surf32_rendered_213x226_int8",
+            MatchConfig {
+                first_pass: FirstPass::Int8,
+                ..config
+            },
+        ),
+    ] {
+        group.bench_function(id, |bench| {
+            bench.iter(|| match_descriptors(&sa, &sb, &config).expect("valid"))
         });
     }
     let (a, b) = descriptors(500, 32);
