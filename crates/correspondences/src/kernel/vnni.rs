@@ -708,13 +708,19 @@ mod tests {
     /// Every tile of the int8 pass, as the full `rows_a × panels · NB`
     /// matrix of approximate squared distances.
     fn all_tiles(pa: &Panels, pb: &Panels) -> Vec<Vec<f32>> {
-        let mut tiles = QuantTiles { a: pa, b: pb };
-        let mut out = vec![vec![0.0f32; pb.panels * NB]; pa.rows];
+        collect_tiles(&mut QuantTiles { a: pa, b: pb })
+    }
+
+    /// The full matrix of approximate squared distances that `tiles`
+    /// fills, tile by tile in the pass's order.
+    fn collect_tiles(tiles: &mut impl Tiles) -> Vec<Vec<f32>> {
+        let (rows, panels) = (tiles.rows(), tiles.panels());
+        let mut out = vec![vec![0.0f32; panels * NB]; rows];
         let mut buf: TileBuf = [[0.0; super::super::TC]; TR];
-        for r0 in (0..pa.rows).step_by(TR) {
-            let live = TR.min(pa.rows - r0);
-            for p0 in (0..pb.panels).step_by(super::super::TP) {
-                let np = super::super::TP.min(pb.panels - p0);
+        for r0 in (0..rows).step_by(TR) {
+            let live = TR.min(rows - r0);
+            for p0 in (0..panels).step_by(super::super::TP) {
+                let np = super::super::TP.min(panels - p0);
                 tiles.fill(r0, live, p0, np, &mut buf);
                 for r in 0..live {
                     out[r0 + r][p0 * NB..(p0 + np) * NB].copy_from_slice(&buf[r][..np * NB]);
@@ -757,25 +763,12 @@ mod tests {
         let a_rows = amx::by_row(pa);
         let config = amx::TileConfig::new(pa.groups).expect("amx_cases fit");
         let loaded = config.load();
-        let mut tiles = amx::AmxTiles {
+        collect_tiles(&mut amx::AmxTiles {
             a: pa,
             a_rows: &a_rows,
             b: pb,
             config: &loaded,
-        };
-        let mut out = vec![vec![0.0f32; pb.panels * NB]; pa.rows];
-        let mut buf: TileBuf = [[0.0; super::super::TC]; TR];
-        for r0 in (0..pa.rows).step_by(TR) {
-            let live = TR.min(pa.rows - r0);
-            for p0 in (0..pb.panels).step_by(super::super::TP) {
-                let np = super::super::TP.min(pb.panels - p0);
-                tiles.fill(r0, live, p0, np, &mut buf);
-                for r in 0..live {
-                    out[r0 + r][p0 * NB..(p0 + np) * NB].copy_from_slice(&buf[r][..np * NB]);
-                }
-            }
-        }
-        out
+        })
     }
 
     /// The stress sets, and shapes for every AMX chunking (only a last
