@@ -3,14 +3,15 @@
 //! `match/surf32_150x150` (the mean keypoint count of the real images is about
 //! 130) for the fast matcher with its default f32 first pass,
 //! `match/surf32_500x500_naive` for the exact reference, for the ratio;
-//! `…_int8` with the int8 first pass and `…_int8_prepared` for
-//! [`match_prepared`] on sets quantised once outside the loop (as when one
-//! image is matched against many).
+//! `…_int8` and `…_int16` with the quantised first passes and
+//! `…_int8_prepared`, `…_int16_prepared` for [`match_prepared`] on sets
+//! quantised once outside the loop (as when one image is matched against
+//! many, as the pipeline does).
 //!
 //! The rows are uniform random directions, half of `b` noisy copies of rows
 //! of `a`: nearest neighbours are far better separated than between SURF
 //! descriptors of real images, which flatters the int8 pass (see
-//! `FirstPass::Int8`). `match/surf32_rendered_213x226` (and `…_int8`)
+//! `FirstPass::Int8`). `match/surf32_rendered_213x226` (and its variants)
 //! match the real `surf32` descriptors of two rendered panoramas about 30 cm
 //! apart (`benches/fixtures/`, see the README there).
 
@@ -55,30 +56,47 @@ fn floats(bytes: &[u8]) -> Vec<f32> {
         .collect()
 }
 
+/// The first passes with the suffixes of their benchmark ids.
+const PASSES: [(&str, FirstPass); 3] = [
+    ("", FirstPass::F32),
+    ("_int8", FirstPass::Int8),
+    ("_int16", FirstPass::Int16),
+];
+
+/// `match/{name}{suffix}` for every first pass, and
+/// `match/{name}{suffix}_prepared` for the quantised ones.
+fn bench_passes(
+    group: &mut criterion::BenchmarkGroup<criterion::measurement::WallTime>,
+    name: &str,
+    (sa, sb): (&DescriptorSet, &DescriptorSet),
+) {
+    for (suffix, first_pass) in PASSES {
+        let config = MatchConfig {
+            first_pass,
+            ..MatchConfig::default()
+        };
+        group.bench_function(format!("{name}{suffix}"), |bench| {
+            bench.iter(|| match_descriptors(sa, sb, &config).expect("valid"))
+        });
+        if first_pass != FirstPass::F32 {
+            let (pa, pb) = (
+                PreparedDescriptors::new(sa, first_pass),
+                PreparedDescriptors::new(sb, first_pass),
+            );
+            group.bench_function(format!("{name}{suffix}_prepared"), |bench| {
+                bench.iter(|| match_prepared(&pa, &pb, &config).expect("valid"))
+            });
+        }
+    }
+}
+
 fn bench(c: &mut Criterion) {
-    let config = MatchConfig::default();
     let mut group = c.benchmark_group("match");
     for rows in [500, 150] {
         let (a, b) = descriptors(rows, 32);
         let sa = DescriptorSet::new(&a, 32, None).expect("valid set");
         let sb = DescriptorSet::new(&b, 32, None).expect("valid set");
-        group.bench_function(format!("surf32_{rows}x{rows}"), |bench| {
-            bench.iter(|| match_descriptors(&sa, &sb, &config).expect("valid"))
-        });
-        let int8 = MatchConfig {
-            first_pass: FirstPass::Int8,
-            ..config
-        };
-        group.bench_function(format!("surf32_{rows}x{rows}_int8"), |bench| {
-            bench.iter(|| match_descriptors(&sa, &sb, &int8).expect("valid"))
-        });
-        let (pa, pb) = (
-            PreparedDescriptors::new(&sa, FirstPass::Int8),
-            PreparedDescriptors::new(&sb, FirstPass::Int8),
-        );
-        group.bench_function(format!("surf32_{rows}x{rows}_int8_prepared"), |bench| {
-            bench.iter(|| match_prepared(&pa, &pb, &int8).expect("valid"))
-        });
+        bench_passes(&mut group, &format!("surf32_{rows}x{rows}"), (&sa, &sb));
     }
     let (a, b) = (
         floats(include_bytes!("fixtures/almere4_000.f32")),
@@ -87,23 +105,11 @@ fn bench(c: &mut Criterion) {
     let sa = DescriptorSet::new(&a, 32, None).expect("valid set");
     let sb = DescriptorSet::new(&b, 32, None).expect("valid set");
     assert_eq!((sa.rows(), sb.rows()), (213, 226));
-    for (id, config) in [
-        ("surf32_rendered_213x226", config),
-        (
-            "surf32_rendered_213x226_int8",
-            MatchConfig {
-                first_pass: FirstPass::Int8,
-                ..config
-            },
-        ),
-    ] {
-        group.bench_function(id, |bench| {
-            bench.iter(|| match_descriptors(&sa, &sb, &config).expect("valid"))
-        });
-    }
+    bench_passes(&mut group, "surf32_rendered_213x226", (&sa, &sb));
     let (a, b) = descriptors(500, 32);
     let sa = DescriptorSet::new(&a, 32, None).expect("valid set");
     let sb = DescriptorSet::new(&b, 32, None).expect("valid set");
+    let config = MatchConfig::default();
     group.bench_function("surf32_500x500_naive", |bench| {
         bench.iter(|| match_descriptors_naive(&sa, &sb, &config).expect("valid"))
     });

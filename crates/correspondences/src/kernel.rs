@@ -40,6 +40,8 @@
 #[cfg(target_arch = "x86_64")]
 mod vnni;
 
+use crate::FirstPass;
+
 /// Columns (rows of `b`) per packed panel: two AVX2 registers, one AVX-512 register.
 pub(crate) const NB: usize = 16;
 
@@ -300,6 +302,21 @@ impl Approx<'_> {
             None
         }
     }
+
+    /// The rows whose approximate squared distance to column `j` is at most
+    /// `limit`, in increasing order, where the pass can recompute a column
+    /// (the int16 pass); `None` otherwise.
+    pub(crate) fn column_candidates(&self, j: usize, limit: f64) -> Option<Vec<u32>> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            self.scan.as_ref().and_then(|s| s.column_candidates(j, limit))
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = (j, limit);
+            None
+        }
+    }
 }
 
 /// A whole approximate pass over two non-empty row-major sets, `b` of at
@@ -307,46 +324,61 @@ impl Approx<'_> {
 #[cfg(test)]
 pub(crate) type Approximate = fn(&[f32], &[f32], usize) -> Approx<'static>;
 
-/// The approximate pass for this CPU: with `int8`, the int8 one where it
-/// applies (see [`vnni`]); else, and otherwise, the best f32 kernel.
-pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize, int8: bool) -> Approx<'static> {
+/// The quantised codes of a first pass, `None` for f32.
+#[cfg(target_arch = "x86_64")]
+fn codes(first_pass: FirstPass) -> Option<vnni::Codes> {
+    match first_pass {
+        FirstPass::F32 => None,
+        FirstPass::Int8 => Some(vnni::Codes::I8),
+        FirstPass::Int16 => Some(vnni::Codes::I16),
+    }
+}
+
+/// The approximate pass for this CPU: the quantised one `first_pass` names
+/// where it applies (see [`vnni`]); else, and for `F32`, the best f32
+/// kernel.
+pub(crate) fn approximate(
+    a: &[f32],
+    b: &[f32],
+    dim: usize,
+    first_pass: FirstPass,
+) -> Approx<'static> {
     #[cfg(target_arch = "x86_64")]
-    if int8 && let Some(approx) = vnni::approximate(a, b, dim) {
+    if let Some(codes) = codes(first_pass)
+        && let Some(approx) = vnni::approximate(a, b, dim, codes)
+    {
         return approx;
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = int8;
+    let _ = first_pass;
     approximate_f32(a, b, dim, approx_pass)
 }
 
-/// One set prepared for the int8 pass where it applies (see
+/// One set prepared for a quantised pass where it applies (see
 /// `crate::PreparedDescriptors`).
 pub(crate) struct PreparedSet {
     #[cfg(target_arch = "x86_64")]
-    int8: Option<vnni::Prepared>,
+    quantised: Option<vnni::Prepared>,
 }
 
 impl PreparedSet {
-    /// With `int8`, quantises and packs `data` (`dim` values a row) when
-    /// this CPU runs the int8 pass and the values are in its range.
-    pub(crate) fn new(data: &[f32], dim: usize, int8: bool) -> Self {
+    /// For a quantised `first_pass`, quantises and packs `data` (`dim`
+    /// values a row) when this CPU runs that pass and the values are in its
+    /// range.
+    pub(crate) fn new(data: &[f32], dim: usize, first_pass: FirstPass) -> Self {
         #[cfg(not(target_arch = "x86_64"))]
-        let _ = (data, dim, int8);
+        let _ = (data, dim, first_pass);
         Self {
             #[cfg(target_arch = "x86_64")]
-            int8: if int8 {
-                vnni::Prepared::new(data, dim)
-            } else {
-                None
-            },
+            quantised: codes(first_pass).and_then(|c| vnni::Prepared::new(data, dim, c)),
         }
     }
 
-    /// Whether the int8 pass will run on this set.
-    pub(crate) fn is_int8(&self) -> bool {
+    /// Whether a quantised pass will run on this set.
+    pub(crate) fn is_quantised(&self) -> bool {
         #[cfg(target_arch = "x86_64")]
         {
-            self.int8.is_some()
+            self.quantised.is_some()
         }
         #[cfg(not(target_arch = "x86_64"))]
         {
@@ -355,15 +387,16 @@ impl PreparedSet {
     }
 }
 
-/// [`approximate`] on sets prepared from `a` and `b`: the int8 pass on the
-/// prepared packing when both have one, else the best f32 kernel.
+/// [`approximate`] on sets prepared from `a` and `b`: the quantised pass on
+/// the prepared packings when both have one of the same codes, else the
+/// best f32 kernel.
 pub(crate) fn approximate_prepared<'p>(
     (a, pa): (&[f32], &'p PreparedSet),
     (b, pb): (&[f32], &'p PreparedSet),
     dim: usize,
 ) -> Approx<'p> {
     #[cfg(target_arch = "x86_64")]
-    if let (Some(x), Some(y)) = (&pa.int8, &pb.int8)
+    if let (Some(x), Some(y)) = (&pa.quantised, &pb.quantised)
         && let Some(approx) = vnni::approximate_prepared(x, y, dim)
     {
         return approx;
@@ -1381,7 +1414,7 @@ fn reduce_lanes(l: &RowLanes, low_mask: u32) -> RowTop {
 pub(crate) type Pass = fn(&[f32], &[f32], usize, &PackedB, &mut [RowTop], &mut ColTops);
 
 /// Every whole approximate pass this CPU can run, by name, for tests: the
-/// f32 kernel copies and the int8 pass (which falls back to the f32 kernel
+/// f32 kernel copies and the int8 and int16 passes (which fall back to the f32 kernel
 /// on inputs out of its range).
 #[cfg(test)]
 pub(crate) fn approximations() -> Vec<(&'static str, Approximate)> {
@@ -1409,13 +1442,17 @@ pub(crate) fn approximations() -> Vec<(&'static str, Approximate)> {
         }
         if vnni::available() {
             out.push(("vnni", |a, b, d| {
-                vnni::approximate_with(a, b, d, vnni::Engine::Vnni)
+                vnni::approximate_with(a, b, d, vnni::Codes::I8, vnni::Engine::Vnni)
+                    .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
+            }));
+            out.push(("vnni-int16", |a, b, d| {
+                vnni::approximate_with(a, b, d, vnni::Codes::I16, vnni::Engine::Vnni)
                     .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
         }
         if vnni::Engine::Amx.usable() {
             out.push(("amx", |a, b, d| {
-                vnni::approximate_with(a, b, d, vnni::Engine::Amx)
+                vnni::approximate_with(a, b, d, vnni::Codes::I8, vnni::Engine::Amx)
                     .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
         } else {

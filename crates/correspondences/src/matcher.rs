@@ -116,6 +116,11 @@ pub enum FirstPass {
     /// need exact re-checks: a 213 × 226 pair of rendered panoramas took
     /// 275 µs instead of 44 µs with `f32`.
     Int8,
+    /// int16 codes (13 bits for 32-d rows) multiplied with AVX-512 VNNI
+    /// `vpdpwssd` where the CPU has it (else f32): twice the f32 rate, error
+    /// bound about 5e-4 on unit rows, so few re-checks even on SURF
+    /// descriptors.
+    Int16,
 }
 
 impl Default for MatchConfig {
@@ -448,17 +453,16 @@ type SignPart = (Vec<u32>, Vec<f32>, kernel::PreparedSet);
 impl<'a> PreparedDescriptors<'a> {
     /// Prepares `set` for the first pass `first_pass`.
     pub fn new(set: &DescriptorSet<'a>, first_pass: FirstPass) -> Self {
-        let int8 = first_pass == FirstPass::Int8;
         let by_sign = set.laplacian_positive.map(|signs| {
             [false, true].map(|sign| {
                 let (idx, data) = subset(set, signs, sign);
-                let packed = kernel::PreparedSet::new(&data, set.dim, int8);
+                let packed = kernel::PreparedSet::new(&data, set.dim, first_pass);
                 (idx, data, packed)
             })
         });
         Self {
             set: *set,
-            whole: kernel::PreparedSet::new(set.data, set.dim, int8),
+            whole: kernel::PreparedSet::new(set.data, set.dim, first_pass),
             by_sign,
         }
     }
@@ -468,11 +472,12 @@ impl<'a> PreparedDescriptors<'a> {
         &self.set
     }
 
-    /// Whether matches of this set take the int8 pass (prepared for it, this
-    /// CPU has AVX-512 VNNI and the values are in range); otherwise they
-    /// take the f32 kernels, with the same results.
-    pub fn is_int8(&self) -> bool {
-        self.whole.is_int8()
+    /// Whether matches of this set take a quantised pass (prepared for
+    /// [`FirstPass::Int8`] or [`FirstPass::Int16`], this CPU has AVX-512
+    /// VNNI and the values are in range); otherwise they take the f32
+    /// kernels, with the same results.
+    pub fn is_quantised(&self) -> bool {
+        self.whole.is_quantised()
     }
 }
 
@@ -516,9 +521,8 @@ fn subset(set: &DescriptorSet, signs: &[bool], sign: bool) -> (Vec<u32>, Vec<f32
 
 /// The fast matcher on two dense row-major sets (no gating).
 fn match_dense(a: &[f32], b: &[f32], dim: usize, config: &MatchConfig) -> Vec<Match> {
-    let int8 = config.first_pass == FirstPass::Int8;
     match_dense_with(a, b, dim, config, |x, y, d| {
-        kernel::approximate(x, y, d, int8)
+        kernel::approximate(x, y, d, config.first_pass)
     })
 }
 
@@ -623,9 +627,20 @@ fn match_dense_with<'p>(
             && f64::from(cols.second_sq[j]) > f64::from(cols.first_sq[j]) + margin
             && (cols.index[j] as usize) < rows_a;
         if certain {
-            Some(cols.index[j])
-        } else {
-            nearest_of_all(y, a).map(|n| n.index)
+            return Some(cols.index[j]);
+        }
+        // As for rows: only rows within twice the bound of the first can be
+        // the exact nearest; recompute the column where the pass can.
+        let limit = f64::from(cols.first_sq[j]) + margin + 1e-12 * f64::from(cols.first_sq[j]);
+        match approx.column_candidates(j, limit) {
+            Some(rows) => {
+                let rows = rows.iter().map(|&i| {
+                    let i = i as usize;
+                    (i, &a[i * dim..(i + 1) * dim])
+                });
+                exact_nearest(y, rows, exact_distance_sq).map(|n| n.index)
+            }
+            None => nearest_of_all(y, a).map(|n| n.index),
         }
     };
     decide(rows_a, rows_b, config, ratio_choice, col_best)
@@ -763,21 +778,23 @@ mod tests {
             .map(|(_, dim, a, b)| (dim, a, b))
             .collect();
         // Ratio test near its threshold: t1 = 0.8 · t2 · (1 + δ) with δ
-        // across the int8 error band.
+        // across the int8 error band, and across the int16 one.
         let dim = 32;
-        let deltas: Vec<f32> = (-40..=40).map(|k| k as f32 * 2.5e-3).collect();
-        let (x, mut b) = related(17, deltas.len(), 40, dim, true);
-        let (dirs, _) = related(18, 2 * deltas.len(), 0, dim, true);
-        for (i, row) in x.chunks_exact(dim).enumerate() {
-            for (t, u) in [(0.8 * 0.5 * (1.0 + deltas[i]), 2 * i), (0.5, 2 * i + 1)] {
-                b.extend(
-                    row.iter()
-                        .zip(&dirs[u * dim..(u + 1) * dim])
-                        .map(|(&r, &d)| r + t * d),
-                );
+        for (seed, spacing) in [(17, 2.5e-3), (117, 5e-5)] {
+            let deltas: Vec<f32> = (-40..=40).map(|k| k as f32 * spacing).collect();
+            let (x, mut b) = related(seed, deltas.len(), 40, dim, true);
+            let (dirs, _) = related(seed + 1, 2 * deltas.len(), 0, dim, true);
+            for (i, row) in x.chunks_exact(dim).enumerate() {
+                for (t, u) in [(0.8 * 0.5 * (1.0 + deltas[i]), 2 * i), (0.5, 2 * i + 1)] {
+                    b.extend(
+                        row.iter()
+                            .zip(&dirs[u * dim..(u + 1) * dim])
+                            .map(|(&r, &d)| r + t * d),
+                    );
+                }
             }
+            cases.push((dim, x, b));
         }
-        cases.push((dim, x, b));
         // Three near copies of each row of `a` in columns c, c + 16, c + 32
         // (one lane), the rest distractors.
         let (a, mut b) = related(19, 16, 48, dim, true);
@@ -790,6 +807,24 @@ mod tests {
         }
         let (extra, _) = related(21, 100, 0, dim, true);
         b.extend(extra);
+        cases.push((dim, a, b));
+        // Rows of `a` in near-identical pairs (1e-4 apart, inside both
+        // quantised bounds), so columns near them have two rows within the
+        // bound and are re-checked (by a column scan where the pass has one).
+        let (base, b) = related(22, 40, 60, dim, true);
+        let (noise, _) = related(23, 40, 0, dim, false);
+        let a: Vec<f32> = base
+            .chunks_exact(dim)
+            .enumerate()
+            .flat_map(|(i, row)| {
+                let twin: Vec<f32> = row
+                    .iter()
+                    .zip(&noise[i * dim..(i + 1) * dim])
+                    .map(|(&x, &n)| x + 1e-4 * n)
+                    .collect();
+                row.iter().copied().chain(twin).collect::<Vec<f32>>()
+            })
+            .collect();
         cases.push((dim, a, b));
         let configs = [
             MatchConfig::default(),
@@ -821,7 +856,9 @@ mod tests {
 
     /// Prepared sets match exactly like the plain ones (and so like the
     /// naive reference), with and without Laplacian gating, on related and
-    /// stress sets; preparing takes the int8 pass where the CPU has it.
+    /// stress sets, for every first pass, and when the two sets were
+    /// prepared for different passes; preparing takes the quantised pass
+    /// where the CPU has it.
     #[test]
     fn prepared_sets_match_like_the_plain_ones() {
         let mut cases: Vec<(usize, Vec<f32>, Vec<f32>)> =
@@ -851,7 +888,13 @@ mod tests {
             },
         ];
         let mut matched = 0;
-        for first_pass in [FirstPass::F32, FirstPass::Int8] {
+        let passes = [
+            (FirstPass::F32, FirstPass::F32),
+            (FirstPass::Int8, FirstPass::Int8),
+            (FirstPass::Int16, FirstPass::Int16),
+            (FirstPass::Int8, FirstPass::Int16),
+        ];
+        for (first_pass, other_pass) in passes {
             for (dim, a, b) in &cases {
                 let signs = |n: usize| (0..n).map(|i| i % 3 != 0).collect::<Vec<bool>>();
                 let (la, lb) = (signs(a.len() / dim), signs(b.len() / dim));
@@ -859,7 +902,7 @@ mod tests {
                 let sb = DescriptorSet::new(b, *dim, Some(&lb)).expect("valid");
                 let (pa, pb) = (
                     PreparedDescriptors::new(&sa, first_pass),
-                    PreparedDescriptors::new(&sb, first_pass),
+                    PreparedDescriptors::new(&sb, other_pass),
                 );
                 for config in &configs {
                     let config = MatchConfig {
@@ -878,13 +921,13 @@ mod tests {
         assert!(matched > 0);
         let (a, _) = related(80, 20, 0, 32, true);
         let sa = DescriptorSet::new(&a, 32, None).expect("valid");
-        assert_eq!(
-            PreparedDescriptors::new(&sa, FirstPass::Int8).is_int8(),
-            kernel::approximations()
-                .iter()
-                .any(|(name, _)| *name == "vnni")
-        );
-        assert!(!PreparedDescriptors::new(&sa, FirstPass::F32).is_int8());
+        let vnni = kernel::approximations()
+            .iter()
+            .any(|(name, _)| *name == "vnni");
+        for pass in [FirstPass::Int8, FirstPass::Int16] {
+            assert_eq!(PreparedDescriptors::new(&sa, pass).is_quantised(), vnni);
+        }
+        assert!(!PreparedDescriptors::new(&sa, FirstPass::F32).is_quantised());
         // Different dimensions are an error, as for match_descriptors.
         let c = [0.5f32; 7];
         let sc = DescriptorSet::new(&c, 7, None).expect("valid");

@@ -49,7 +49,7 @@ use std::borrow::Cow;
 mod amx;
 
 use super::{
-    Approx, Avx512, ColTops, EMPTY_ROW, NB, TR, TileBuf, Tiles, error_bound_sq, key_error_sq,
+    Approx, Avx512, ColTops, EMPTY_ROW, NB, TC, TR, TileBuf, Tiles, error_bound_sq, key_error_sq,
     key_mask, pass_core,
 };
 
@@ -63,8 +63,46 @@ const MAX_NORM_SQ: f64 = 1.2676506002282294e30;
 /// product: 2⁻¹⁴⁰.
 const SUBNORMAL_RESULTS: f64 = 7.174648137343064e-43;
 
-/// Bytes of codes per group of four dimensions (one `vpdpbusd` lane).
+/// Bytes of codes per group of dimensions: one 32-bit lane of a
+/// `vpdpbusd` (four int8 codes) or `vpdpwssd` (two int16 codes).
 const GROUP: usize = 4;
+
+/// The width of the quantised codes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Codes {
+    /// Codes in [−127, 127], four to a lane, multiplied with `vpdpbusd` (or
+    /// AMX `tdpbssd`).
+    I8,
+    /// Codes in [−C, C] with `C = ⌊√((2³¹ − 1) / dim)⌋` (8191 for 32-d
+    /// rows; capped at 32767), two to a lane, multiplied with `vpdpwssd`
+    /// (signed × signed, no offset): the dot product of two code rows is
+    /// at most `C² · dim < 2³¹` in magnitude, so its i32 sum is exact, but
+    /// above 2²⁴ its conversion to f32 rounds (covered by the bound, see
+    /// [`approximate_panels`]). Half the rate of int8, twice that of f32,
+    /// and an error bound about 64 times smaller than int8's.
+    I16,
+}
+
+impl Codes {
+    /// Dimensions per group (per 32-bit lane).
+    fn per_group(self) -> usize {
+        match self {
+            Codes::I8 => 4,
+            Codes::I16 => 2,
+        }
+    }
+
+    /// The largest code magnitude for rows of `dim` values.
+    pub(crate) fn max_code(self, dim: usize) -> i32 {
+        match self {
+            Codes::I8 => 127,
+            Codes::I16 => (f64::from(i32::MAX) / dim.max(1) as f64)
+                .sqrt()
+                .floor()
+                .min(32767.0) as i32,
+        }
+    }
+}
 
 /// The unit roundoff of f32.
 const UNIT: f64 = f32::EPSILON as f64 / 2.0;
@@ -74,16 +112,19 @@ const UNIT: f64 = f32::EPSILON as f64 / 2.0;
 const TINY: f64 = 1.401298464324817e-45;
 
 /// One set of descriptors quantised row by row and packed in panels of `NB`
-/// rows, `[panel][group][c][4]`: one 64-byte vector per group of four
-/// dimensions holds the codes of the panel's 16 rows, the layout `vpdpbusd`
-/// reads for `b` (and, four bytes at a time, for `a`). Per-row values are
-/// padded to whole panels.
+/// rows, `[panel][group][c][4 bytes]`: one 64-byte vector per group of four
+/// (int8) or two (int16) dimensions holds the codes of the panel's 16 rows,
+/// the layout `vpdpbusd` / `vpdpwssd` reads for `b` (and, four bytes at a
+/// time, for `a`). Per-row values are padded to whole panels.
 #[derive(Clone)]
 pub(crate) struct Panels {
-    /// The codes, zero past `dim` and past the rows; as `code + 128` (the
-    /// unsigned side) when built with `unsigned`.
+    /// The codes (little-endian), zero past `dim` and past the rows; int8
+    /// codes as `code + 128` (the unsigned side) when built with `unsigned`.
     data: Vec<u8>,
-    /// Per row: the accumulator start `−128 · Σ codes` for the signed side.
+    /// Their width.
+    codes: Codes,
+    /// Per row: the accumulator start, `−128 · Σ codes` for the signed int8
+    /// side (it meets the unsigned side's offset), 0 for int16.
     init: Vec<i32>,
     /// Per row: the step (`> 0`; 0 past the rows) and `−2 · step`.
     step: Vec<f32>,
@@ -113,17 +154,22 @@ impl Panels {
         &self.data[at..at + (self.groups - 1) * NB * GROUP + GROUP]
     }
 
-    /// Quantises and packs the `rows × dim` values of `data`, 16 rows at a
+    /// Quantises and packs the `rows × dim` values of `data` into `codes`
+    /// (`unsigned`: the offset int8 side; never for int16), 16 rows at a
     /// time: each dimension of the 16 rows is one (masked) gather, so every
     /// per-row quantity is a lane and needs no horizontal sum.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-    fn new(data: &[f32], dim: usize, unsigned: bool) -> Self {
+    fn new(data: &[f32], dim: usize, unsigned: bool, codes: Codes) -> Self {
         use std::arch::x86_64::*;
+        assert!(!unsigned || codes == Codes::I8, "only int8 has an unsigned side");
         let rows = data.len() / dim;
         let panels = rows.div_ceil(NB);
-        let groups = dim.div_ceil(GROUP);
+        let per_group = codes.per_group();
+        let groups = dim.div_ceil(per_group);
+        let max_code = codes.max_code(dim);
         let mut out = Self {
             data: vec![0; panels * groups * NB * GROUP],
+            codes,
             init: vec![0; panels * NB],
             step: vec![0.0; panels * NB],
             scale: vec![0.0; panels * NB],
@@ -143,8 +189,9 @@ impl Panels {
             _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
             _mm512_set1_epi32(dim as i32),
         );
-        let (lo, hi) = (_mm512_set1_epi32(-127), _mm512_set1_epi32(127));
-        let byte = _mm512_set1_epi32(0xff);
+        let (lo, hi) = (_mm512_set1_epi32(-max_code), _mm512_set1_epi32(max_code));
+        let bits = 32 / per_group;
+        let field = _mm512_set1_epi32(((1u64 << bits) - 1) as i32);
         let flip = _mm512_set1_epi32(if unsigned { 0x8080_8080u32 as i32 } else { 0 });
         // Upper bounds on |x| and |x − x̃|, eight lanes at a time, from the
         // f32 sums of squares: a sum of `dim` squares errs by at most `γ_dim`
@@ -196,7 +243,7 @@ impl Panels {
             // Any positive step is correct (the error is measured below);
             // the floor keeps 1 / step finite for zero and subnormal rows.
             let step = _mm512_max_ps(
-                _mm512_mul_ps(max, _mm512_set1_ps(1.0 / 127.0)),
+                _mm512_mul_ps(max, _mm512_set1_ps(1.0 / max_code as f32)),
                 _mm512_set1_ps(f32::MIN_POSITIVE),
             );
             let inv = _mm512_div_ps(_mm512_set1_ps(1.0), step);
@@ -207,8 +254,8 @@ impl Panels {
             );
             for g in 0..groups {
                 let mut word = _mm512_setzero_si512();
-                for t in 0..GROUP {
-                    let Some(&v) = column.get(g * GROUP + t) else {
+                for t in 0..per_group {
+                    let Some(&v) = column.get(g * per_group + t) else {
                         break;
                     };
                     let c = _mm512_cvt_roundps_epi32::<
@@ -220,10 +267,10 @@ impl Panels {
                     // x − code · step, rounded once.
                     let err = _mm512_fnmadd_ps(_mm512_cvtepi32_ps(c), step, v);
                     e = _mm512_fmadd_ps(err, err, e);
-                    // word |= (c & 0xff) << 8t
+                    // word |= (c & field) << bits · t
                     let shifted = _mm512_sllv_epi32(
-                        _mm512_and_si512(c, byte),
-                        _mm512_set1_epi32(8 * t as i32),
+                        _mm512_and_si512(c, field),
+                        _mm512_set1_epi32((bits * t) as i32),
                     );
                     word = _mm512_or_si512(word, shifted);
                 }
@@ -237,7 +284,8 @@ impl Panels {
                     );
                 }
             }
-            let init = _mm512_mullo_epi32(sum, _mm512_set1_epi32(-128));
+            let offset = if codes == Codes::I8 { -128 } else { 0 };
+            let init = _mm512_mullo_epi32(sum, _mm512_set1_epi32(offset));
             let scale = _mm512_mul_ps(step, _mm512_set1_ps(-2.0));
             let norm_sq = _mm512_mask_blend_ps(mask, _mm512_set1_ps(f32::INFINITY), n);
             let step = _mm512_maskz_mov_ps(mask, step);
@@ -322,17 +370,17 @@ impl Tiles for QuantTiles<'_> {
                     &b.scale[cols.clone()],
                     &b.norm_sq[cols],
                 );
-                // SAFETY: `QuantTiles` is only built by `pass_vnni`, which
-                // runs only after AVX-512F/BW/VL/VNNI were detected.
+                let at = (&arows, &steps, &nar, args, &mut buf[..], m0, q * NB);
+                // SAFETY: `QuantTiles` is only built by `approximate_panels`,
+                // which runs only after AVX-512F/BW/VL/VNNI were detected.
                 unsafe {
-                    if step == NP {
-                        if a.groups == 8 {
-                            dots_vnni::<MR, NP, 8>(&arows, &steps, &nar, args, buf, m0, q * NB);
-                        } else {
-                            dots_vnni::<MR, NP, 0>(&arows, &steps, &nar, args, buf, m0, q * NB);
-                        }
-                    } else {
-                        dots_vnni::<MR, 1, 0>(&arows, &steps, &nar, args, buf, m0, q * NB);
+                    match (a.codes, step == NP, a.groups) {
+                        (Codes::I8, true, 8) => dots_vnni::<MR, NP, 8, false>(at),
+                        (Codes::I8, true, _) => dots_vnni::<MR, NP, 0, false>(at),
+                        (Codes::I8, false, _) => dots_vnni::<MR, 1, 0, false>(at),
+                        (Codes::I16, true, 16) => dots_vnni::<MR, NP, 16, true>(at),
+                        (Codes::I16, true, _) => dots_vnni::<MR, NP, 0, true>(at),
+                        (Codes::I16, false, _) => dots_vnni::<MR, 1, 0, true>(at),
                     }
                 }
                 q += step;
@@ -345,20 +393,27 @@ impl Tiles for QuantTiles<'_> {
 /// scales, squared norms.
 type PanelArgs<'a> = (&'a [u8], &'a [i32], &'a [f32], &'a [f32]);
 
+/// [`dots_vnni`]'s arguments, one tuple (rows, steps and squared norms of
+/// `a`, the panels of `b`, the tile and where in it).
+type DotsAt<'a, 'b, const MR: usize> = (
+    &'a [&'a [u8]; MR],
+    &'a [f32; MR],
+    &'a [f32; MR],
+    PanelArgs<'a>,
+    &'b mut [[f32; TC]],
+    usize,
+    usize,
+);
+
 /// The distances of `MR` rows of `a` to the columns of `NP` panels, written
-/// to `out[row0 + r][col0 + c]`. `G` is the number of groups of four
-/// dimensions when known at compile time (8 for `surf32`; 0: from the
+/// to `out[row0 + r][col0 + c]`: int8 codes (`vpdpbusd`) or, with `WIDE`,
+/// int16 codes (`vpdpwssd`). `G` is the number of groups when known at
+/// compile time (8 int8 or 16 int16 groups for `surf32`; 0: from the
 /// shapes).
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
 #[inline]
-fn dots_vnni<const MR: usize, const NP: usize, const G: usize>(
-    arows: &[&[u8]; MR],
-    steps: &[f32; MR],
-    na: &[f32; MR],
-    (panels, init, scale, nb): PanelArgs,
-    out: &mut TileBuf,
-    row0: usize,
-    col0: usize,
+fn dots_vnni<const MR: usize, const NP: usize, const G: usize, const WIDE: bool>(
+    (arows, steps, na, (panels, init, scale, nb), out, row0, col0): DotsAt<'_, '_, MR>,
 ) {
     use std::arch::x86_64::*;
     let groups = if G == 0 {
@@ -374,8 +429,8 @@ fn dots_vnni<const MR: usize, const NP: usize, const G: usize>(
             && arows
                 .iter()
                 .all(|r| r.len() == (groups - 1) * NB * GROUP + GROUP)
-            && row0 + MR <= TR
-            && col0 + NP * NB <= super::TC,
+            && row0 + MR <= out.len()
+            && col0 + NP * NB <= TC,
         "int8 tile shapes"
     );
     // SAFETY: shapes checked above: each panel holds `groups` vectors of 64
@@ -399,7 +454,11 @@ fn dots_vnni<const MR: usize, const NP: usize, const G: usize>(
                     .read_unaligned();
                 let x = _mm512_set1_epi32(four);
                 for q in 0..NP {
-                    acc[r][q] = _mm512_dpbusd_epi32(acc[r][q], x, bv[q]);
+                    acc[r][q] = if WIDE {
+                        _mm512_dpwssd_epi32(acc[r][q], x, bv[q])
+                    } else {
+                        _mm512_dpbusd_epi32(acc[r][q], x, bv[q])
+                    };
                 }
             }
         }
@@ -418,7 +477,7 @@ fn dots_vnni<const MR: usize, const NP: usize, const G: usize>(
     }
 }
 
-/// Whether this CPU runs the int8 pass.
+/// Whether this CPU runs the int8 and int16 passes.
 pub(crate) fn available() -> bool {
     std::arch::is_x86_feature_detected!("avx512f")
         && std::arch::is_x86_feature_detected!("avx512bw")
@@ -427,7 +486,8 @@ pub(crate) fn available() -> bool {
 }
 
 /// Which instructions take the int8 dot products; both give the same
-/// integers, so the same values and bounds.
+/// integers, so the same values and bounds. (int16 codes always take
+/// `vpdpwssd`: AMX has no 16-bit integer product.)
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum Engine {
     /// `vpdpbusd` micro-tiles ([`dots_vnni`]).
@@ -449,13 +509,18 @@ impl Engine {
     }
 }
 
-/// The int8 pass over the non-empty sets `a` and `b` (row-major, `dim`
-/// values a row), with its per-row and per-column bounds, on the best
-/// [`Engine`]; `None` when the CPU lacks AVX-512F/BW/VL/VNNI, `dim >
-/// MAX_DIM`, a squared norm exceeds 2¹⁰⁰, or `b` has more than 2²⁰ panels:
-/// the caller then runs the f32 kernel.
-pub(crate) fn approximate(a: &[f32], b: &[f32], dim: usize) -> Option<Approx<'static>> {
-    approximate_with(a, b, dim, Engine::best())
+/// The quantised pass with `codes` over the non-empty sets `a` and `b`
+/// (row-major, `dim` values a row), with its per-row and per-column bounds,
+/// on the best [`Engine`]; `None` when the CPU lacks AVX-512F/BW/VL/VNNI,
+/// `dim > MAX_DIM`, a squared norm exceeds 2¹⁰⁰, or `b` has more than 2²⁰
+/// panels: the caller then runs the f32 kernel.
+pub(crate) fn approximate(
+    a: &[f32],
+    b: &[f32],
+    dim: usize,
+    codes: Codes,
+) -> Option<Approx<'static>> {
+    approximate_with(a, b, dim, codes, Engine::best())
 }
 
 /// [`approximate`] on a given engine (`None` also where it is not
@@ -464,77 +529,94 @@ pub(crate) fn approximate_with(
     a: &[f32],
     b: &[f32],
     dim: usize,
+    codes: Codes,
     engine: Engine,
 ) -> Option<Approx<'static>> {
     if !engine.usable() || dim > MAX_DIM || key_mask((b.len() / dim).div_ceil(NB)).is_none() {
         return None;
     }
     // SAFETY: AVX-512F/BW/VL/VNNI detected just above (`Engine::usable`).
-    unsafe { approximate_vnni(a, b, dim, engine) }
+    unsafe { approximate_vnni(a, b, dim, codes, engine) }
 }
 
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
-fn approximate_vnni(a: &[f32], b: &[f32], dim: usize, engine: Engine) -> Option<Approx<'static>> {
+fn approximate_vnni(
+    a: &[f32],
+    b: &[f32],
+    dim: usize,
+    codes: Codes,
+    engine: Engine,
+) -> Option<Approx<'static>> {
+    let unsigned = codes == Codes::I8;
     approximate_panels(
-        Cow::Owned(Panels::new(a, dim, true)),
-        Cow::Owned(Panels::new(b, dim, false)),
+        Cow::Owned(Panels::new(a, dim, unsigned, codes)),
+        Cow::Owned(Panels::new(b, dim, false, codes)),
         dim,
         engine,
         None,
     )
 }
 
-/// One set quantised once for either side of the int8 pass (for matching
-/// one image against many, see `crate::PreparedDescriptors`): the codes as
-/// they are and offset by 128, and the latter row by row where AMX runs.
+/// One set quantised once for either side of the quantised pass (for
+/// matching one image against many, see `crate::PreparedDescriptors`): the
+/// signed codes, and for int8 the codes offset by 128, those also row by row
+/// where AMX runs.
 pub(crate) struct Prepared {
-    unsigned: Panels,
+    /// `b`'s side, and `a`'s too for int16.
     signed: Panels,
+    /// int8 only: `a`'s side.
+    unsigned: Option<Panels>,
     /// [`amx::by_row`] of `unsigned`; empty where AMX is not usable or
-    /// does not take rows of this length.
+    /// does not take rows of this length, and for int16.
     unsigned_rows: Vec<u8>,
 }
 
 impl Prepared {
     /// `None` where [`approximate`] would decline: no VNNI, `dim >
     /// MAX_DIM`, no rows, or a squared norm above 2¹⁰⁰.
-    pub(crate) fn new(data: &[f32], dim: usize) -> Option<Self> {
+    pub(crate) fn new(data: &[f32], dim: usize, codes: Codes) -> Option<Self> {
         if !available() || dim > MAX_DIM || data.is_empty() {
             return None;
         }
         // SAFETY: AVX-512F/BW/VL detected just above.
-        let signed = unsafe { Panels::new(data, dim, false) };
+        let signed = unsafe { Panels::new(data, dim, false, codes) };
         if signed.max_deq * signed.max_deq > MAX_NORM_SQ {
             return None;
         }
-        let mut unsigned = signed.clone();
-        unsigned.data.iter_mut().for_each(|x| *x ^= 0x80);
-        let unsigned_rows = if amx::usable() && amx::fits(unsigned.groups) {
-            amx::by_row(&unsigned)
-        } else {
-            Vec::new()
+        let unsigned = (codes == Codes::I8).then(|| {
+            let mut unsigned = signed.clone();
+            unsigned.data.iter_mut().for_each(|x| *x ^= 0x80);
+            unsigned
+        });
+        let unsigned_rows = match &unsigned {
+            Some(u) if amx::usable() && amx::fits(u.groups) => amx::by_row(u),
+            _ => Vec::new(),
         };
         Some(Self {
-            unsigned,
             signed,
+            unsigned,
             unsigned_rows,
         })
     }
 }
 
 /// [`approximate`] on prepared sets (both of `dim` values a row; `None`
-/// beyond 2²⁰ panels of `b`).
+/// beyond 2²⁰ panels of `b`, or when they were prepared with different
+/// codes).
 pub(crate) fn approximate_prepared<'p>(
     a: &'p Prepared,
     b: &'p Prepared,
     dim: usize,
 ) -> Option<Approx<'p>> {
     key_mask(b.signed.panels)?;
+    if a.signed.codes != b.signed.codes {
+        return None;
+    }
     // SAFETY: `Prepared` values exist only where AVX-512F/BW/VL/VNNI were
     // detected (`Prepared::new`).
     unsafe {
         approximate_panels(
-            Cow::Borrowed(&a.unsigned),
+            Cow::Borrowed(a.unsigned.as_ref().unwrap_or(&a.signed)),
             Cow::Borrowed(&b.signed),
             dim,
             Engine::best(),
@@ -558,46 +640,75 @@ impl RowScan<'_> {
     pub(crate) fn candidates(&self, i: usize, limit: f64) -> Vec<u32> {
         // SAFETY: a `RowScan` is only built from packings made after
         // AVX-512F/BW/VL/VNNI were detected.
-        unsafe { candidates_vnni(&self.a, &self.b, i, limit) }
+        unsafe { scan_vnni((&self.a, i), &self.b, limit) }
+    }
+
+    /// For int16 codes, the rows whose approximate squared distance to
+    /// column `j` is at most `limit`, in increasing order; `None` for int8,
+    /// whose `a` side is stored offset for `vpdpbusd` and cannot take the
+    /// other operand's place. The values are the pass's with the roles of
+    /// the sets swapped: the same exact integer dot products, rounded
+    /// afterwards in the mirrored order, so within the same bounds (every
+    /// term of the bound is symmetric in the two rows).
+    pub(crate) fn column_candidates(&self, j: usize, limit: f64) -> Option<Vec<u32>> {
+        // SAFETY: as in `candidates`.
+        (self.a.codes == Codes::I16).then(|| unsafe { scan_vnni((&self.b, j), &self.a, limit) })
     }
 }
 
-/// [`RowScan::candidates`]: row `i` against every panel of `b`, one
-/// single-row micro-tile each.
+/// Panels per chunk of a scan: one row of the tile buffer.
+const SCAN_PANELS: usize = TC / NB;
+
+/// [`RowScan::candidates`]: row `i` of `rows` against every panel of
+/// `panels`, a chunk of [`SCAN_PANELS`] panels at a time into one row of
+/// values (single-row micro-tiles of two panels, two accumulator chains).
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-fn candidates_vnni(a: &Panels, b: &Panels, i: usize, limit: f64) -> Vec<u32> {
-    let panel_len = b.groups * NB * GROUP;
-    let mut buf: TileBuf = [[f32::INFINITY; super::TC]; TR];
+fn scan_vnni((rows, i): (&Panels, usize), panels: &Panels, limit: f64) -> Vec<u32> {
+    let panel_len = panels.groups * NB * GROUP;
+    let mut buf = [[f32::INFINITY; TC]; 1];
     let mut out = Vec::new();
-    for p in 0..b.panels {
-        let cols = p * NB..(p + 1) * NB;
-        let args = (
-            &b.data[p * panel_len..(p + 1) * panel_len],
-            &b.init[cols.clone()],
-            &b.scale[cols.clone()],
-            &b.norm_sq[cols],
-        );
-        dots_vnni::<1, 1, 0>(
-            &[a.row_codes(i)],
-            &[a.step[i]],
-            &[a.norm_sq[i]],
-            args,
-            &mut buf,
-            0,
-            0,
-        );
-        let live = NB.min(b.rows - p * NB);
+    for p0 in (0..panels.panels).step_by(SCAN_PANELS) {
+        let chunk = SCAN_PANELS.min(panels.panels - p0);
+        let mut q = 0;
+        while q < chunk {
+            let step = if q + 2 <= chunk { 2 } else { 1 };
+            let (p, cols) = (p0 + q, (p0 + q) * NB..(p0 + q + step) * NB);
+            let args = (
+                &panels.data[p * panel_len..(p + step) * panel_len],
+                &panels.init[cols.clone()],
+                &panels.scale[cols.clone()],
+                &panels.norm_sq[cols],
+            );
+            let at = (
+                &[rows.row_codes(i)],
+                &[rows.step[i]],
+                &[rows.norm_sq[i]],
+                args,
+                &mut buf[..],
+                0,
+                q * NB,
+            );
+            match (rows.codes, step) {
+                (Codes::I8, 2) => dots_vnni::<1, 2, 0, false>(at),
+                (Codes::I8, _) => dots_vnni::<1, 1, 0, false>(at),
+                (Codes::I16, 2) => dots_vnni::<1, 2, 0, true>(at),
+                (Codes::I16, _) => dots_vnni::<1, 1, 0, true>(at),
+            }
+            q += step;
+        }
+        let live = (chunk * NB).min(panels.rows - p0 * NB);
         for (c, &d) in buf[0][..live].iter().enumerate() {
             if f64::from(d) <= limit {
-                out.push((p * NB + c) as u32);
+                out.push((p0 * NB + c) as u32);
             }
         }
     }
     out
 }
 
-/// The int8 pass on `pa` (built `unsigned`) and `pb` (signed) on `engine`
-/// (usable here), with the bounds; `None` when a squared norm exceeds
+/// The quantised pass on `pa` (built `unsigned` for int8) and `pb`
+/// (signed), codes of one width, on `engine` (usable here; int16 always
+/// runs on VNNI), with the bounds; `None` when a squared norm exceeds
 /// 2¹⁰⁰. `a_rows`: `a`'s [`amx::by_row`] if made already.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
 fn approximate_panels<'p>(
@@ -617,10 +728,11 @@ fn approximate_panels<'p>(
     }
     let mut rows = vec![EMPTY_ROW; pa.rows];
     let mut cols = ColTops::new(pb.rows);
-    // AMX only for the row lengths it takes (`amx::fits`), else VNNI.
-    let config = match engine {
-        Engine::Amx => amx::TileConfig::new(pa.groups),
-        Engine::Vnni => None,
+    assert_eq!(pa.codes, pb.codes, "one code width");
+    // AMX only for int8 rows of the lengths it takes (`amx::fits`), else VNNI.
+    let config = match (engine, pa.codes) {
+        (Engine::Amx, Codes::I8) => amx::TileConfig::new(pa.groups),
+        _ => None,
     };
     match config {
         None => {
@@ -645,19 +757,31 @@ fn approximate_panels<'p>(
             pass_core::<_, Avx512>(&mut tiles, &mut rows, &mut cols);
         }
     }
-    // Rounding: in f32 terms, plus head room for subnormal results.
+    // Rounding: in f32 terms, plus head room for subnormal results. int16
+    // dot products beyond 2²⁴ round once more, in their conversion to f32:
+    // `|fl(D) − D| ≤ u |D|`, and `step_a · step_b · |D| = |ã · b̃| ≤ |ã| |b̃|`,
+    // so the distance moves by at most `2u |ã| |b̃|`; twice that also covers
+    // the (1 + u) larger magnitude the later roundings then see.
+    let convert = match pa.codes {
+        Codes::I8 => 0.0,
+        Codes::I16 => 4.0 * UNIT,
+    };
     let rounding =
         |x_sq: f64, y_sq: f64| error_bound_sq(dim, x_sq as f32, y_sq as f32) + SUBNORMAL_RESULTS;
     let row_bound: Vec<f64> = (0..pa.rows)
         .map(|i| {
             let deq = pa.norm[i] + pa.err[i];
-            2.0 * (pa.err[i] * max_b + deq * max_err_b) + rounding(deq * deq, big_b)
+            2.0 * (pa.err[i] * max_b + deq * max_err_b)
+                + convert * deq * max_deq_b
+                + rounding(deq * deq, big_b)
         })
         .collect();
     let col_bound: Vec<f64> = (0..pb.rows)
         .map(|j| {
             let deq = pb.norm[j] + pb.err[j];
-            2.0 * (max_err_a * pb.norm[j] + max_deq_a * pb.err[j]) + rounding(big_a, deq * deq)
+            2.0 * (max_err_a * pb.norm[j] + max_deq_a * pb.err[j])
+                + convert * max_deq_a * deq
+                + rounding(big_a, deq * deq)
         })
         .collect();
     let low_mask = key_mask(pb.panels).expect("checked by the callers");
@@ -688,16 +812,45 @@ mod tests {
         (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32 * 2.0 - 1.0
     }
 
+    /// Both code widths.
+    const WIDTHS: [Codes; 2] = [Codes::I8, Codes::I16];
+
     /// The quantisation of one row, plainly: (step, codes).
-    fn quantise(row: &[f32]) -> (f32, Vec<i32>) {
+    fn quantise(row: &[f32], width: Codes) -> (f32, Vec<i32>) {
+        let c = width.max_code(row.len()) as f32;
         let max = row.iter().fold(0.0f32, |m, x| m.max(x.abs()));
-        let step = (max * (1.0 / 127.0)).max(f32::MIN_POSITIVE);
+        let step = (max * (1.0 / c)).max(f32::MIN_POSITIVE);
         let inv = 1.0 / step;
         let codes = row
             .iter()
-            .map(|&x| (x * inv).round_ties_even().clamp(-127.0, 127.0) as i32)
+            .map(|&x| (x * inv).round_ties_even().clamp(-c, c) as i32)
             .collect();
         (step, codes)
+    }
+
+    /// The packings of `a` and `b` for `width`, as the pass makes them.
+    fn packings(a: &[f32], b: &[f32], dim: usize, width: Codes) -> (Panels, Panels) {
+        let unsigned = width == Codes::I8;
+        // SAFETY: the callers checked AVX-512F/BW/VL/VNNI (`available`).
+        unsafe {
+            (
+                Panels::new(a, dim, unsigned, width),
+                Panels::new(b, dim, false, width),
+            )
+        }
+    }
+
+    /// The int16 code range: the largest products of a row stay below 2³¹,
+    /// and one code more would not.
+    #[test]
+    fn int16_codes_keep_the_dot_product_in_i32() {
+        for dim in [1, 2, 7, 32, 64, 128, 1000, MAX_DIM] {
+            let c = i64::from(Codes::I16.max_code(dim));
+            let worst = |c: i64| c * c * dim as i64;
+            assert!(worst(c) <= i64::from(i32::MAX), "{dim}");
+            assert!(c == 32767 || worst(c + 1) > i64::from(i32::MAX), "{dim}");
+        }
+        assert_eq!(Codes::I16.max_code(32), 8191);
     }
 
     /// The squared norm in the order the packing sums (one FMA per value).
@@ -731,28 +884,32 @@ mod tests {
     }
 
     /// The packing and the VNNI tiles give, bit for bit, the plain
-    /// quantisation's dot products put through [`distance_from_dot`]; padding
+    /// quantisation's dot products (in i64, so an i32 overflow would show)
+    /// put through [`distance_from_dot`], for both code widths; padding
     /// columns are +∞.
     #[test]
-    fn int8_tiles_equal_the_plain_quantised_distances() {
+    fn quantised_tiles_equal_the_plain_quantised_distances() {
         if !available() {
             return;
         }
-        for (name, dim, a, b) in adversarial() {
-            // SAFETY: AVX-512F/BW/VL/VNNI detected above.
-            let (pa, pb) = unsafe { (Panels::new(&a, dim, true), Panels::new(&b, dim, false)) };
-            let tiles = all_tiles(&pa, &pb);
-            let qa: Vec<_> = a.chunks_exact(dim).map(quantise).collect();
-            let qb: Vec<_> = b.chunks_exact(dim).map(quantise).collect();
-            for (i, (x, (sa, ca))) in a.chunks_exact(dim).zip(&qa).enumerate() {
-                for (j, (y, (sb, cb))) in b.chunks_exact(dim).zip(&qb).enumerate() {
-                    let dot: i32 = ca.iter().zip(cb).map(|(p, q)| p * q).sum();
-                    let want =
-                        distance_from_dot(dot, *sa, fma_norm_sq(x), -2.0 * sb, fma_norm_sq(y));
-                    assert_eq!(tiles[i][j].to_bits(), want.to_bits(), "{name} ({i}, {j})");
-                }
-                for j in b.len() / dim..pb.panels * NB {
-                    assert_eq!(tiles[i][j], f32::INFINITY, "{name} padding");
+        for width in WIDTHS {
+            for (name, dim, a, b) in adversarial() {
+                let (pa, pb) = packings(&a, &b, dim, width);
+                let tiles = all_tiles(&pa, &pb);
+                let qa: Vec<_> = a.chunks_exact(dim).map(|x| quantise(x, width)).collect();
+                let qb: Vec<_> = b.chunks_exact(dim).map(|y| quantise(y, width)).collect();
+                for (i, (x, (sa, ca))) in a.chunks_exact(dim).zip(&qa).enumerate() {
+                    for (j, (y, (sb, cb))) in b.chunks_exact(dim).zip(&qb).enumerate() {
+                        let dot: i64 = ca.iter().zip(cb).map(|(&p, &q)| i64::from(p * q)).sum();
+                        let dot = i32::try_from(dot).expect("within i32");
+                        let (na, nb) = (fma_norm_sq(x), fma_norm_sq(y));
+                        let want = distance_from_dot(dot, *sa, na, -2.0 * sb, nb);
+                        let at = format!("{width:?} {name} ({i}, {j})");
+                        assert_eq!(tiles[i][j].to_bits(), want.to_bits(), "{at}");
+                    }
+                    for j in b.len() / dim..pb.panels * NB {
+                        assert_eq!(tiles[i][j], f32::INFINITY, "{name} padding");
+                    }
                 }
             }
         }
@@ -805,8 +962,7 @@ mod tests {
             return;
         }
         for (name, dim, a, b) in amx_cases() {
-            // SAFETY: AVX-512F/BW/VL/VNNI detected above (Engine::usable).
-            let (pa, pb) = unsafe { (Panels::new(&a, dim, true), Panels::new(&b, dim, false)) };
+            let (pa, pb) = packings(&a, &b, dim, Codes::I8);
             let (vnni, amx) = (all_tiles(&pa, &pb), all_tiles_amx(&pa, &pb));
             for (i, (v, m)) in vnni.iter().zip(&amx).enumerate() {
                 for (j, (x, y)) in v.iter().zip(m).enumerate() {
@@ -824,14 +980,13 @@ mod tests {
             return;
         }
         for (name, dim, a, _) in amx_cases() {
-            // SAFETY: AVX-512F/BW/VL detected above.
-            let pa = unsafe { Panels::new(&a, dim, true) };
+            let (pa, _) = packings(&a, &a, dim, Codes::I8);
             let rows = amx::by_row(&pa);
             let k = dim.div_ceil(GROUP) * GROUP;
             assert_eq!(rows.len(), (a.len() / dim).div_ceil(TR) * TR * k, "{name}");
             let mut want = vec![0u8; rows.len()];
             for (i, x) in a.chunks_exact(dim).enumerate() {
-                for (t, c) in quantise(x).1.into_iter().enumerate() {
+                for (t, c) in quantise(x, Codes::I8).1.into_iter().enumerate() {
                     want[i * k + t] = c as i8 as u8;
                 }
             }
@@ -847,8 +1002,8 @@ mod tests {
             return;
         }
         for (name, dim, a, b) in amx_cases() {
-            let v = approximate_with(&a, &b, dim, Engine::Vnni).expect("in range");
-            let m = approximate_with(&a, &b, dim, Engine::Amx).expect("in range");
+            let v = approximate_with(&a, &b, dim, Codes::I8, Engine::Vnni).expect("in range");
+            let m = approximate_with(&a, &b, dim, Codes::I8, Engine::Amx).expect("in range");
             for (x, y) in v.rows.iter().zip(&m.rows) {
                 assert_eq!(x.index, y.index, "{name}");
                 let bits = |t: &crate::kernel::RowTop| t.value_sq.map(f32::to_bits);
@@ -864,45 +1019,67 @@ mod tests {
     }
 
     /// A row scan finds exactly the columns whose tile value is at most the
-    /// limit (the same values, recomputed one row at a time).
+    /// limit (the same values, recomputed one row at a time); an int16
+    /// column scan, the rows whose value in the pass with the sets swapped
+    /// is (int8 has none).
     #[test]
-    fn row_scan_recomputes_the_tile_values() {
+    fn scans_recompute_the_tile_values() {
         if !available() {
             return;
         }
-        for (name, dim, a, b) in adversarial() {
-            // SAFETY: AVX-512F/BW/VL/VNNI detected above.
-            let (pa, pb) = unsafe { (Panels::new(&a, dim, true), Panels::new(&b, dim, false)) };
+        for (width, (name, dim, a, b)) in WIDTHS.into_iter().flat_map(|w| {
+            adversarial().into_iter().map(move |case| (w, case))
+        }) {
+            let (pa, pb) = packings(&a, &b, dim, width);
             let tiles = all_tiles(&pa, &pb);
             let scan = RowScan {
                 a: Cow::Borrowed(&pa),
                 b: Cow::Borrowed(&pb),
             };
-            for (i, row) in tiles.iter().enumerate() {
-                let mut sorted: Vec<f32> = row.clone();
+            let limits = |values: &[f32]| {
+                let mut sorted = values.to_vec();
                 sorted.sort_by(f32::total_cmp);
+                [sorted[0], sorted[sorted.len() / 2], f32::INFINITY]
+            };
+            for (i, row) in tiles.iter().enumerate() {
                 let real = (b.len() / dim) as u32;
-                for limit in [sorted[0], sorted[sorted.len() / 2], f32::INFINITY] {
+                for limit in limits(row) {
                     let want: Vec<u32> = (0..real).filter(|&j| row[j as usize] <= limit).collect();
                     assert_eq!(scan.candidates(i, f64::from(limit)), want, "{name} row {i}");
+                }
+            }
+            if width == Codes::I8 {
+                assert!(scan.column_candidates(0, f64::INFINITY).is_none());
+                continue;
+            }
+            let swapped = all_tiles(&pb, &pa);
+            for (j, column) in swapped.iter().enumerate() {
+                let real = (a.len() / dim) as u32;
+                for limit in limits(column) {
+                    let want: Vec<u32> =
+                        (0..real).filter(|&i| column[i as usize] <= limit).collect();
+                    let got = scan.column_candidates(j, f64::from(limit));
+                    assert_eq!(got, Some(want), "{name} column {j}");
                 }
             }
         }
     }
 
     /// Every approximate distance is within its row's and its column's bound
-    /// of the exact one, on inputs chosen to stress the quantisation; the
-    /// tops the pass keeps are then within the bounds of the exact order
-    /// statistics.
+    /// of the exact one, on inputs chosen to stress the quantisation, for
+    /// both code widths; the tops the pass keeps are then within the bounds
+    /// of the exact order statistics.
     #[test]
-    fn int8_bounds_hold_on_adversarial_inputs() {
+    fn quantised_bounds_hold_on_adversarial_inputs() {
         if !available() {
             return;
         }
-        for (name, dim, a, b) in adversarial() {
-            let approx = approximate(&a, &b, dim).expect("in range");
-            // SAFETY: AVX-512F/BW/VL/VNNI detected above.
-            let (pa, pb) = unsafe { (Panels::new(&a, dim, true), Panels::new(&b, dim, false)) };
+        for (width, (name, dim, a, b)) in WIDTHS.into_iter().flat_map(|w| {
+            adversarial().into_iter().map(move |case| (w, case))
+        }) {
+            let name = format!("{width:?} {name}");
+            let approx = approximate(&a, &b, dim, width).expect("in range");
+            let (pa, pb) = packings(&a, &b, dim, width);
             let tiles = all_tiles(&pa, &pb);
             let (rows_a, rows_b) = (a.len() / dim, b.len() / dim);
             let exact: Vec<Vec<f64>> = a
@@ -913,6 +1090,8 @@ mod tests {
                         .collect()
                 })
                 .collect();
+            // int16 column scans compute the values with the sets swapped.
+            let swapped = (width == Codes::I16).then(|| all_tiles(&pb, &pa));
             for i in 0..rows_a {
                 for j in 0..rows_b {
                     let err = (f64::from(tiles[i][j]) - exact[i][j]).abs();
@@ -922,6 +1101,10 @@ mod tests {
                         tiles[i][j],
                         exact[i][j]
                     );
+                    if let Some(swapped) = &swapped {
+                        let err = (f64::from(swapped[j][i]) - exact[i][j]).abs();
+                        assert!(err <= approx.col_bound_sq[j], "{name} swapped ({i}, {j})");
+                    }
                 }
                 let mut sorted = exact[i].clone();
                 sorted.sort_by(f64::total_cmp);
@@ -946,10 +1129,12 @@ mod tests {
         }
     }
 
-    /// The bound is useful, not just valid: for unit 32-d rows it stays
-    /// below 0.05 (squared distances span [0, 4]).
+    /// The bounds are useful, not just valid: for unit 32-d rows the int8
+    /// one stays below 0.05 and the int16 one below 1e-3 (squared distances
+    /// span [0, 4]); int16's is at least 32 times smaller (its codes are 64
+    /// times finer).
     #[test]
-    fn int8_bound_is_small_for_unit_descriptors() {
+    fn quantised_bounds_are_small_for_unit_descriptors() {
         if !available() {
             return;
         }
@@ -963,13 +1148,17 @@ mod tests {
             v
         };
         let (a, b) = (unit(100), unit(120));
-        let approx = approximate(&a, &b, 32).expect("in range");
-        let worst = approx
-            .row_bound_sq
-            .iter()
-            .chain(&approx.col_bound_sq)
-            .fold(0.0f64, |m, &x| m.max(x));
-        assert!(worst > 0.0 && worst < 0.05, "{worst}");
+        let worst = |width| {
+            let approx = approximate(&a, &b, 32, width).expect("in range");
+            approx
+                .row_bound_sq
+                .iter()
+                .chain(&approx.col_bound_sq)
+                .fold(0.0f64, |m: f64, &x| m.max(x))
+        };
+        let (int8, int16) = (worst(Codes::I8), worst(Codes::I16));
+        assert!(int8 > 0.0 && int8 < 0.05, "{int8}");
+        assert!(int16 > 0.0 && int16 < 1e-3 && int16 * 32.0 < int8, "{int16}");
     }
 
     /// The constants are the powers of two their docs name.
@@ -985,14 +1174,17 @@ mod tests {
     /// caller's f32 kernel runs instead; on this CPU it runs otherwise iff
     /// the instructions are there.
     #[test]
-    fn int8_pass_declines_what_it_cannot_bound() {
-        let ordinary = vec![0.5f32; 4 * 32];
-        assert_eq!(approximate(&ordinary, &ordinary, 32).is_some(), available());
-        let wide = vec![0.5f32; 2 * (MAX_DIM + 1)];
-        assert!(approximate(&wide, &wide, MAX_DIM + 1).is_none());
-        // Squared norms of 32e32 > 2^100.
-        let huge = vec![1e16f32; 2 * 32];
-        assert!(approximate(&huge, &ordinary, 32).is_none());
-        assert!(approximate(&ordinary, &huge, 32).is_none());
+    fn quantised_passes_decline_what_they_cannot_bound() {
+        for width in WIDTHS {
+            let ordinary = vec![0.5f32; 4 * 32];
+            let pass = |a: &[f32], b: &[f32], dim| approximate(a, b, dim, width).is_some();
+            assert_eq!(pass(&ordinary, &ordinary, 32), available());
+            let wide = vec![0.5f32; 2 * (MAX_DIM + 1)];
+            assert!(!pass(&wide, &wide, MAX_DIM + 1));
+            // Squared norms of 32e32 > 2^100.
+            let huge = vec![1e16f32; 2 * 32];
+            assert!(!pass(&huge, &ordinary, 32));
+            assert!(!pass(&ordinary, &huge, 32));
+        }
     }
 }
