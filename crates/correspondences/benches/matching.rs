@@ -3,10 +3,10 @@
 //! `match/surf32_150x150` (the mean keypoint count of the real images is about
 //! 130) for the fast matcher with its default f32 first pass,
 //! `match/surf32_500x500_naive` for the exact reference, for the ratio;
-//! `…_int8` and `…_int16` with the quantised first passes and
-//! `…_int8_prepared`, `…_int16_prepared` for [`match_prepared`] on sets
-//! quantised once outside the loop (as when one image is matched against
-//! many, as the pipeline does).
+//! `…_int8` and `…_int16` with the quantised first passes, and `…_prepared`
+//! of each for [`match_prepared`] on sets packed (and quantised) once
+//! outside the loop (as when one image is matched against many, as the
+//! pipeline does).
 //!
 //! The rows are uniform random directions, half of `b` noisy copies of rows
 //! of `a`: nearest neighbours are far better separated than between SURF
@@ -63,8 +63,8 @@ const PASSES: [(&str, FirstPass); 3] = [
     ("_int16", FirstPass::Int16),
 ];
 
-/// `match/{name}{suffix}` for every first pass, and
-/// `match/{name}{suffix}_prepared` for the quantised ones.
+/// `match/{name}{suffix}` and `match/{name}{suffix}_prepared` for every
+/// first pass.
 fn bench_passes(
     group: &mut criterion::BenchmarkGroup<criterion::measurement::WallTime>,
     name: &str,
@@ -78,15 +78,13 @@ fn bench_passes(
         group.bench_function(format!("{name}{suffix}"), |bench| {
             bench.iter(|| match_descriptors(sa, sb, &config).expect("valid"))
         });
-        if first_pass != FirstPass::F32 {
-            let (pa, pb) = (
-                PreparedDescriptors::new(sa, first_pass),
-                PreparedDescriptors::new(sb, first_pass),
-            );
-            group.bench_function(format!("{name}{suffix}_prepared"), |bench| {
-                bench.iter(|| match_prepared(&pa, &pb, &config).expect("valid"))
-            });
-        }
+        let (pa, pb) = (
+            PreparedDescriptors::new(sa, first_pass),
+            PreparedDescriptors::new(sb, first_pass),
+        );
+        group.bench_function(format!("{name}{suffix}_prepared"), |bench| {
+            bench.iter(|| match_prepared(&pa, &pb, &config).expect("valid"))
+        });
     }
 }
 

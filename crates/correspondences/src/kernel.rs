@@ -56,6 +56,7 @@ pub(crate) struct PackedB {
     /// `panels · NB` squared norms; `+∞` past `rows`, so padding never wins.
     norms_sq: Vec<f32>,
     panels: usize,
+    rows: usize,
 }
 
 impl PackedB {
@@ -97,6 +98,7 @@ impl PackedB {
             data: packed,
             norms_sq,
             panels,
+            rows,
         }
     }
 
@@ -354,23 +356,31 @@ pub(crate) fn approximate(
     approximate_f32(a, b, dim, approx_pass)
 }
 
-/// One set prepared for a quantised pass where it applies (see
-/// `crate::PreparedDescriptors`).
+/// One set prepared for its first pass (see `crate::PreparedDescriptors`):
+/// quantised and packed for a quantised pass where it applies, else the
+/// f32 kernel's squared norms and panels of the set.
 pub(crate) struct PreparedSet {
     #[cfg(target_arch = "x86_64")]
     quantised: Option<vnni::Prepared>,
+    /// The rows' squared norms (for the set as `a`) and panels (as `b`).
+    f32: Option<(Vec<f32>, PackedB)>,
 }
 
 impl PreparedSet {
     /// For a quantised `first_pass`, quantises and packs `data` (`dim`
     /// values a row) when this CPU runs that pass and the values are in its
-    /// range.
+    /// range; otherwise prepares it for the f32 kernel.
     pub(crate) fn new(data: &[f32], dim: usize, first_pass: FirstPass) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        let quantised = codes(first_pass).and_then(|c| vnni::Prepared::new(data, dim, c));
+        #[cfg(target_arch = "x86_64")]
+        let needs_f32 = quantised.is_none();
         #[cfg(not(target_arch = "x86_64"))]
-        let _ = (data, dim, first_pass);
+        let (needs_f32, _) = (true, first_pass);
         Self {
             #[cfg(target_arch = "x86_64")]
-            quantised: codes(first_pass).and_then(|c| vnni::Prepared::new(data, dim, c)),
+            quantised,
+            f32: needs_f32.then(|| prepare(data, data, dim)),
         }
     }
 
@@ -401,18 +411,31 @@ pub(crate) fn approximate_prepared<'p>(
     {
         return approx;
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (pa, pb);
-    approximate_f32(a, b, dim, approx_pass)
+    match (&pa.f32, &pb.f32) {
+        (Some((na, _)), Some((_, packed))) => approximate_packed(a, na, packed, dim, approx_pass),
+        _ => approximate_f32(a, b, dim, approx_pass),
+    }
 }
 
 /// The f32 pass with a given kernel copy, with one bound for every value.
 pub(crate) fn approximate_f32(a: &[f32], b: &[f32], dim: usize, pass: Pass) -> Approx<'static> {
-    let (rows_a, rows_b) = (a.len() / dim, b.len() / dim);
     let (na, packed) = prepare(a, b, dim);
+    approximate_packed(a, &na, &packed, dim, pass)
+}
+
+/// [`approximate_f32`] on the squared norms `na` of `a`'s rows and `b`
+/// packed (see [`prepare`]).
+fn approximate_packed(
+    a: &[f32],
+    na: &[f32],
+    packed: &PackedB,
+    dim: usize,
+    pass: Pass,
+) -> Approx<'static> {
+    let (rows_a, rows_b) = (a.len() / dim, packed.rows);
     let mut rows = vec![EMPTY_ROW; rows_a];
     let mut cols = ColTops::new(rows_b);
-    pass(a, &na, dim, &packed, &mut rows, &mut cols);
+    pass(a, na, dim, packed, &mut rows, &mut cols);
     let max_a_sq = na.iter().copied().fold(0.0f32, f32::max);
     let max_b_sq = packed.max_norm_sq();
     let bound = error_bound_sq(dim, max_a_sq, max_b_sq);

@@ -95,31 +95,36 @@ pub struct MatchConfig {
     /// indexing); both sets must then carry signs. Default false.
     pub laplacian_gating: bool,
     /// The approximate first pass whose decisions exact distances re-check
-    /// (the result is the same either way). Default `f32`.
+    /// (the result is the same either way). Default `int16`.
     pub first_pass: FirstPass,
 }
 
-/// The approximate distance pass of the fast matcher. Both give exactly the
-/// naive matcher's result; they differ in speed, depending on the data.
+/// The approximate distance pass of the fast matcher. All give exactly the
+/// naive matcher's result; they differ in speed, depending on the data and
+/// the CPU (figures: single thread, `benches/matching.rs`, prepared sets,
+/// on a Xeon with AVX-512 VNNI and AMX).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FirstPass {
     /// Blocked f32 distances (AVX-512, AVX2+FMA or portable), error bound
-    /// about 1e-6 on unit rows: almost no decision needs a re-check.
-    #[default]
+    /// about 1e-6 on unit rows: almost no decision needs a re-check. What
+    /// the quantised passes fall back to where the CPU lacks VNNI.
     F32,
     /// int8 codes multiplied with AMX or AVX-512 VNNI where the CPU has
-    /// them (else f32), error bound about 0.02 on unit rows. Faster where
+    /// them (else f32), error bound about 0.02 on unit rows. Fastest where
     /// nearest neighbours are well separated (random rows: 500 × 500 in
     /// about half the f32 time), but on SURF descriptors of real or
     /// rendered images most rows have several columns within the bound and
-    /// need exact re-checks: a 213 × 226 pair of rendered panoramas took
-    /// 275 µs instead of 44 µs with `f32`.
+    /// need exact re-checks: a 213 × 226 pair of rendered panoramas takes
+    /// about 230 µs instead of about 40 µs.
     Int8,
     /// int16 codes (13 bits for 32-d rows) multiplied with AVX-512 VNNI
     /// `vpdpwssd` where the CPU has it (else f32): twice the f32 rate, error
     /// bound about 5e-4 on unit rows, so few re-checks even on SURF
-    /// descriptors.
+    /// descriptors; columns that need one are scanned again in int16
+    /// first. The default: about 1.4 times faster than `f32` on random
+    /// 500 × 500 rows and 1.2 times on the rendered pair.
+    #[default]
     Int16,
 }
 
@@ -129,7 +134,7 @@ impl Default for MatchConfig {
             ratio: 0.8,
             mutual_check: true,
             laplacian_gating: false,
-            first_pass: FirstPass::F32,
+            first_pass: FirstPass::Int16,
         }
     }
 }
@@ -432,14 +437,15 @@ fn merge_signs(parts: [(Vec<Match>, &[u32], &[u32]); 2]) -> Vec<Match> {
 }
 
 /// A descriptor set prepared once for matching against many others with
-/// [`match_prepared`]: with [`FirstPass::Int8`], quantised and packed for
-/// the int8 pass (when the CPU runs it), as a whole and, when the set has
-/// Laplacian signs, per sign for `laplacian_gating`; with
-/// [`FirstPass::F32`], only split by sign. Matching a pair of prepared sets skips the
-/// quantisation, about a sixth of [`match_descriptors`]'s time on 500 × 500
-/// `surf32` rows and a quarter on 150 × 150 (benchmark `match/…_prepared`).
-/// Holds about 2 · rows · dim bytes of codes per packing, plus a copy of the
-/// rows of each sign.
+/// [`match_prepared`]: quantised and packed for a quantised first pass
+/// (when the CPU runs it), else packed for the f32 kernel, as a whole and,
+/// when the set has Laplacian signs, per sign for `laplacian_gating`.
+/// Matching a pair of prepared sets skips the packing, about a tenth of
+/// [`match_descriptors`]'s time with `f32` and a sixth to a third with the
+/// quantised passes (benchmarks `match/…_prepared`). Holds up to
+/// `2 · rows · dim` bytes of int8 codes, `2 · rows · dim` of int16 codes or
+/// `4 · rows · dim` of f32 panels per packing, plus a copy of the rows of
+/// each sign.
 pub struct PreparedDescriptors<'a> {
     set: DescriptorSet<'a>,
     whole: kernel::PreparedSet,

@@ -39,21 +39,30 @@ fn set(e: &Extracted) -> correspondences::DescriptorSet<'_> {
     .expect("valid descriptors")
 }
 
+/// The default matcher's matches, checked against the naive reference for
+/// every first pass.
 fn matches(a: &Extracted, b: &Extracted) -> Vec<correspondences::Match> {
-    let config = correspondences::MatchConfig::default();
-    let fast = correspondences::match_descriptors(&set(a), &set(b), &config).expect("matches");
+    use correspondences::{FirstPass, MatchConfig};
+    let config = MatchConfig::default();
     let naive =
         correspondences::match_descriptors_naive(&set(a), &set(b), &config).expect("matches");
-    assert_eq!(
-        fast.len(),
-        naive.len(),
-        "fast and naive matchers agree on real descriptors"
-    );
-    for (f, n) in fast.iter().zip(&naive) {
-        assert_eq!((f.i, f.j), (n.i, n.j));
-        assert!((f.distance - n.distance).abs() <= 1e-5);
+    for first_pass in [FirstPass::F32, FirstPass::Int8, FirstPass::Int16] {
+        let config = MatchConfig {
+            first_pass,
+            ..config
+        };
+        let fast = correspondences::match_descriptors(&set(a), &set(b), &config).expect("matches");
+        assert_eq!(
+            fast.len(),
+            naive.len(),
+            "fast ({first_pass:?}) and naive matchers agree on real descriptors"
+        );
+        for (f, n) in fast.iter().zip(&naive) {
+            assert_eq!((f.i, f.j), (n.i, n.j), "{first_pass:?}");
+            assert!((f.distance - n.distance).abs() <= 1e-5, "{first_pass:?}");
+        }
     }
-    fast
+    naive
 }
 
 #[test]
