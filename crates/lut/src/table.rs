@@ -114,8 +114,16 @@ pub struct LutTable {
     /// one contiguous run of block `D`, which the AVX-512 kernel adds with
     /// no shuffle into a grid kept in registers. It costs `2N⁴` bytes,
     /// 128 KiB for N = 16; block 0 is the plain slab the other kernels read.
+    ///
+    /// For larger N slab `Z` holds its N rows and then its first
+    /// [`REPEATED_ROWS`] rows again, so that any [`REPEATED_ROWS`]` + 1`
+    /// cyclically consecutive rows are contiguous: the AVX-512 N = 128
+    /// kernel reads a block of grid rows from one base address, without a
+    /// modulo per row (2.3 % more bytes for N = 128). The other kernels
+    /// read the first N rows.
     pub(crate) costs: CacheAligned,
-    /// Bytes from one slab to the next: `N²`, or `2N⁴` for N ≤ [`SMALL_N`].
+    /// Bytes from one slab to the next: `(N + REPEATED_ROWS) · N`, or `2N⁴`
+    /// for N ≤ [`SMALL_N`].
     pub(crate) slab_stride: usize,
     /// The largest `log h` of the table, nats.
     pub(crate) offset: f64,
@@ -130,6 +138,10 @@ pub struct LutTable {
 
 /// Largest N whose slabs are stored pre-rotated, with doubled rows.
 pub(crate) const SMALL_N: usize = 16;
+
+/// Rows stored a second time after the N rows of a slab, for N above
+/// [`SMALL_N`] (see `LutTable::costs`).
+pub(crate) const REPEATED_ROWS: usize = 3;
 
 /// A byte buffer whose start is 64-byte aligned (one cache line), so that
 /// each 64-byte vector load of a table row touches one line, with
@@ -209,7 +221,11 @@ impl LutTable {
         };
         let scale = scale_log2.exp2();
         let small = n <= SMALL_N;
-        let (rotations, rows) = if small { (n, 2 * n) } else { (1, n) };
+        let (rotations, rows) = if small {
+            (n, 2 * n)
+        } else {
+            (1, n + REPEATED_ROWS)
+        };
         let block = rows * n;
         let slab_stride = rotations * block;
         let mut costs = CacheAligned::zeroed(n * slab_stride);

@@ -89,9 +89,11 @@ pub struct LutScratch {
 }
 
 /// One correspondence as the AVX-512 N = 128 kernel reads it: the index of
-/// its slab in the padded costs, `A_i`, the offsets of the grid half that
-/// does not wrap (`plain`) and of the one that does (`wrap`), the blend
-/// mask of the latter, and whether the low half (Θ < 64) is the plain one.
+/// its slab in the padded costs, `A_i`; for the blend rotation the offsets
+/// of the grid half that does not wrap (`plain`) and of the one that does
+/// (`wrap`), the blend mask of the latter, and whether the low half
+/// (Θ < 64) is the plain one; for the permute rotation the byte indices
+/// `(D + t) mod 128`, `t < 64`.
 #[derive(Clone, Debug)]
 #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(crate) struct Stream {
@@ -101,6 +103,7 @@ pub(crate) struct Stream {
     pub(crate) wrap: usize,
     pub(crate) from_first: u64,
     pub(crate) low_plain: bool,
+    pub(crate) rotation: [u8; 64],
 }
 
 /// The table's slabs as the kernels read them.
@@ -146,6 +149,10 @@ pub(crate) enum Kernel {
     /// loops for N = 16 and 128; only constructed after detecting them.
     #[cfg(target_arch = "x86_64")]
     Avx512,
+    /// [`Kernel::Avx512`] with VBMI too, whose N = 128 loop rotates the
+    /// slab rows with byte permutes; only constructed after detecting them.
+    #[cfg(target_arch = "x86_64")]
+    Avx512Vbmi,
 }
 
 impl Kernel {
@@ -153,6 +160,9 @@ impl Kernel {
     pub(crate) fn detect() -> Self {
         #[cfg(target_arch = "x86_64")]
         {
+            if avx512::detected_vbmi() {
+                return Kernel::Avx512Vbmi;
+            }
             if avx512::detected() {
                 return Kernel::Avx512;
             }
@@ -175,6 +185,9 @@ impl Kernel {
             if avx512::detected() {
                 kernels.push(Kernel::Avx512);
             }
+            if avx512::detected_vbmi() {
+                kernels.push(Kernel::Avx512Vbmi);
+            }
         }
         kernels
     }
@@ -196,6 +209,9 @@ impl Kernel {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Avx512` is only constructed after detecting its features.
             Kernel::Avx512 => unsafe { avx512::score(slabs, corr, scratch, scale) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Avx512Vbmi` is only constructed after detecting its features.
+            Kernel::Avx512Vbmi => unsafe { avx512::score_vbmi(slabs, corr, scratch, scale) },
         }
     }
 }
@@ -222,6 +238,9 @@ impl Kernel {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Avx512` is only constructed after detecting its features.
             Kernel::Avx512 => unsafe { avx512::rotation(slabs, corr, scratch, scale) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Avx512Vbmi` is only constructed after detecting its features.
+            Kernel::Avx512Vbmi => unsafe { avx512::rotation_vbmi(slabs, corr, scratch, scale) },
         }
     }
 }

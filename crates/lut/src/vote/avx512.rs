@@ -1,6 +1,7 @@
-//! The AVX-512 copy of the vote (F, BW and DQ), with hand-written inner
-//! loops for the presets N = 16 and N = 128; other N use the portable loop
-//! compiled with these features. Same integers as the portable kernel.
+//! The AVX-512 copies of the vote (F, BW and DQ; and with VBMI), with
+//! hand-written inner loops for the presets N = 16 and N = 128; other N use
+//! the portable loop compiled with these features. Same integers as the
+//! portable kernel.
 
 use std::arch::x86_64::{
     __m512, __m512i, _mm512_add_epi16, _mm512_add_pd, _mm512_add_ps, _mm512_castps512_ps256,
@@ -8,11 +9,11 @@ use std::arch::x86_64::{
     _mm512_cvtepu16_epi32, _mm512_cvtps_pd, _mm512_extractf32x8_ps, _mm512_extracti64x4_epi64,
     _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_blend_epi8, _mm512_mask_mov_epi32,
     _mm512_maskz_mov_ps, _mm512_max_epi32, _mm512_min_epi32, _mm512_min_epu32, _mm512_mul_ps,
-    _mm512_permutex2var_epi16, _mm512_permutex2var_epi64, _mm512_permutex2var_ps,
-    _mm512_reduce_max_epi32, _mm512_set1_epi32, _mm512_setzero_pd, _mm512_setzero_ps,
-    _mm512_setzero_si512, _mm512_slli_epi16, _mm512_sllv_epi32, _mm512_srli_epi16,
-    _mm512_srli_epi32, _mm512_storeu_pd, _mm512_storeu_si512, _mm512_sub_epi16, _mm512_sub_epi32,
-    _mm512_unpackhi_epi16, _mm512_unpacklo_epi16,
+    _mm512_permutex2var_epi8, _mm512_permutex2var_epi16, _mm512_permutex2var_epi64,
+    _mm512_permutex2var_ps, _mm512_reduce_max_epi32, _mm512_set1_epi32, _mm512_setzero_pd,
+    _mm512_setzero_ps, _mm512_setzero_si512, _mm512_slli_epi16, _mm512_sllv_epi32,
+    _mm512_srli_epi16, _mm512_srli_epi32, _mm512_storeu_pd, _mm512_storeu_si512, _mm512_sub_epi16,
+    _mm512_sub_epi32, _mm512_unpackhi_epi16, _mm512_unpacklo_epi16,
 };
 
 use super::{
@@ -20,13 +21,18 @@ use super::{
     exp_tables, finish_summary, fold_lanes, shifts, summarise_rotation, vote_blocks,
 };
 use crate::BinnedCorrespondence;
-use crate::table::PAD_BEFORE;
+use crate::table::{PAD_BEFORE, REPEATED_ROWS};
 
 /// Whether this CPU runs the AVX-512 kernel.
 pub(super) fn detected() -> bool {
     std::arch::is_x86_feature_detected!("avx512f")
         && std::arch::is_x86_feature_detected!("avx512bw")
         && std::arch::is_x86_feature_detected!("avx512dq")
+}
+
+/// Whether this CPU runs the AVX-512 kernel with VBMI.
+pub(super) fn detected_vbmi() -> bool {
+    detected() && std::arch::is_x86_feature_detected!("avx512vbmi")
 }
 
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
@@ -36,7 +42,23 @@ pub(super) fn score(
     scratch: &mut LutScratch,
     scale: f64,
 ) -> Summary {
-    vote(slabs, corr, scratch);
+    vote(slabs, corr, scratch, |block, out, streams| {
+        add_block_128_blend(slabs, block, out, streams)
+    });
+    summarise(&scratch.levels, scale)
+}
+
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+pub(super) fn score_vbmi(
+    slabs: &Slabs<'_>,
+    corr: &[BinnedCorrespondence],
+    scratch: &mut LutScratch,
+    scale: f64,
+) -> Summary {
+    // The closure inherits this function's target features.
+    vote(slabs, corr, scratch, |block, out, streams| {
+        add_block_128_permute(slabs, block, out, streams)
+    });
     summarise(&scratch.levels, scale)
 }
 
@@ -47,12 +69,35 @@ pub(super) fn rotation(
     scratch: &mut LutScratch,
     scale: f64,
 ) -> (usize, f64, f64) {
-    vote(slabs, corr, scratch);
+    vote(slabs, corr, scratch, |block, out, streams| {
+        add_block_128_blend(slabs, block, out, streams)
+    });
     summarise_rotation(slabs.n, &scratch.levels, scale)
 }
 
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+pub(super) fn rotation_vbmi(
+    slabs: &Slabs<'_>,
+    corr: &[BinnedCorrespondence],
+    scratch: &mut LutScratch,
+    scale: f64,
+) -> (usize, f64, f64) {
+    vote(slabs, corr, scratch, |block, out, streams| {
+        add_block_128_permute(slabs, block, out, streams)
+    });
+    summarise_rotation(slabs.n, &scratch.levels, scale)
+}
+
+/// The vote, with `block_128` adding a block of correspondences for
+/// N = 128 (the two rotations below).
+#[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-pub(super) fn vote(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &mut LutScratch) {
+fn vote(
+    slabs: &Slabs<'_>,
+    corr: &[BinnedCorrespondence],
+    scratch: &mut LutScratch,
+    mut block_128: impl FnMut(&[BinnedCorrespondence], BlockSums<'_>, &mut Vec<Stream>),
+) {
     let n = slabs.n;
     if n == 128 && corr.len() <= BLOCK {
         // One block: its sums go straight into the levels, without a 16-bit
@@ -60,13 +105,13 @@ pub(super) fn vote(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &m
         scratch.levels.clear();
         scratch.levels.reserve(n * n);
         let out = BlockSums::Levels(&mut scratch.levels);
-        add_block_128(slabs, corr, out, &mut scratch.streams);
+        block_128(corr, out, &mut scratch.streams);
         return;
     }
     // The closure inherits this function's target features.
     vote_blocks(n, corr, scratch, |block, acc, streams| match n {
         16 => add_block_16(slabs, block, acc),
-        128 => add_block_128(slabs, block, BlockSums::Add(acc), streams),
+        128 => block_128(block, BlockSums::Add(acc), streams),
         _ => add_block_generic(n, slabs, block, acc),
     });
 }
@@ -133,39 +178,115 @@ fn bytes_vector(bytes: &[u8; 64]) -> __m512i {
     load(bytes, 0)
 }
 
+/// [`add_block_128`] with the rotation of F, BW and DQ: for the grid
+/// half that wraps, two unaligned loads at `wrap` and `wrap − N` and a
+/// byte blend (the padding and the neighbouring rows keep both in bounds);
+/// the streams grouped by which half wraps.
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+fn add_block_128_blend(
+    slabs: &Slabs<'_>,
+    corr: &[BinnedCorrespondence],
+    out: BlockSums<'_>,
+    streams: &mut Vec<Stream>,
+) {
+    const N: usize = 128;
+    add_block_128(slabs, corr, out, streams, true, |row, s, low_plain| {
+        // SAFETY: `row` is row 0 ..= N + 2 of a slab and `plain`, `wrap`
+        // are below N, so the loads read within `slab − 64 .. slab +
+        // stride + 64`, inside `padded` (asserted by `add_block_128`).
+        let (plain, first, second) = unsafe {
+            (
+                _mm512_loadu_si512(row.add(s.plain).cast()),
+                _mm512_loadu_si512(row.add(s.wrap).cast()),
+                _mm512_loadu_si512(row.add(s.wrap).sub(N).cast()),
+            )
+        };
+        let wrapped = _mm512_mask_blend_epi8(s.from_first, second, first);
+        if low_plain {
+            [plain, wrapped]
+        } else {
+            [wrapped, plain]
+        }
+    });
+}
+
+/// [`add_block_128`] with the VBMI rotation: the row's two cache lines by
+/// two loads that never split a line, then each grid half by one two-table
+/// byte permute (`vpermt2b`) with the stream's indices `(D + t) mod 128`;
+/// for the high half the same indices with the tables swapped, which flips
+/// index bit 6: `(D + 64 + t) mod 128`. Slower than the blend when the
+/// rows are in L1, faster when they come from L2, as in a real vote (see
+/// the module docs of `vote`).
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
+fn add_block_128_permute(
+    slabs: &Slabs<'_>,
+    corr: &[BinnedCorrespondence],
+    out: BlockSums<'_>,
+    streams: &mut Vec<Stream>,
+) {
+    // The closure inherits this function's target features.
+    add_block_128(slabs, corr, out, streams, false, |row, s, _| {
+        // SAFETY: `row` is row 0 ..= N + 2 of a slab, whose 128 bytes lie
+        // inside `padded` (asserted by `add_block_128`), as do the 64 of
+        // `rotation`.
+        let (first, second, index) = unsafe {
+            (
+                _mm512_loadu_si512(row.cast()),
+                _mm512_loadu_si512(row.add(64).cast()),
+                _mm512_loadu_si512(s.rotation.as_ptr().cast()),
+            )
+        };
+        [
+            _mm512_permutex2var_epi8(first, index, second),
+            _mm512_permutex2var_epi8(second, index, first),
+        ]
+    });
+}
+
 /// N = 128, Φ outermost in blocks of [`PHI_ROWS`] rows, so that those grid
 /// rows (128 sums each, four registers) never leave the registers; for each
 /// block each correspondence adds its slab rows `R = (Φ − A_i) mod N`, so
 /// over all Φ every slab is read once, as interleaved sequential streams.
+/// A block's rows are contiguous (the slab repeats its first rows after
+/// its last, see `LutTable::costs`), so they are read at fixed offsets from
+/// one base per stream.
 ///
 /// Rotation: grid columns Θ = 64h..64h + 64 are the row's entries from
-/// `a = (D + 64h) mod N` on, one unaligned 64-byte load at `a` if they do
-/// not wrap; for the one half that wraps, a second load at `a − N` (the
-/// padding and the neighbouring rows keep both in bounds) and a byte blend.
-/// The correspondences are grouped by which half wraps (their order does
-/// not change the integer sums), so the inner loops do not branch.
+/// `(D + 64h) mod N` on; `halves(row, stream, low_plain)` returns both
+/// halves of the row at `row`. With `by_plain_half` the streams are grouped
+/// by which half wraps (their order does not change the integer sums), and
+/// `low_plain` is constant within a group, so the inner loops do not
+/// branch.
 ///
 /// Widening without shuffles: a 64-byte vector `w` read as 32 16-bit lanes
 /// is `even + 256 · odd` (entries 2t and 2t + 1), so the registers hold
 /// `Σ w` and `Σ (w >> 8)` per half, and `Σ even = Σ w − 256 · Σ odd` modulo
 /// 2¹⁶ is exact, because both sums are below 2¹⁶.
+#[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn add_block_128(
     slabs: &Slabs<'_>,
     corr: &[BinnedCorrespondence],
     mut out: BlockSums<'_>,
     streams: &mut Vec<Stream>,
+    by_plain_half: bool,
+    halves: impl Fn(*const u8, &Stream, bool) -> [__m512i; 2],
 ) {
     const N: usize = 128;
     let padded = slabs.padded;
+    assert_eq!(
+        slabs.stride,
+        (N + REPEATED_ROWS) * N,
+        "slabs with repeated rows"
+    );
     streams.clear();
     streams.extend(corr.iter().map(|c| {
         let (a_i, d) = shifts(N, c);
         let (plain, wrap) = if d < 64 { (d, d + 64) } else { (d - 64, d) };
         let slab = PAD_BEFORE + usize::from(c.z) * slabs.stride;
-        // Every load below reads within `slab − N .. slab + N² + 64`.
+        // Every load reads within `slab − 64 .. slab + stride + 64`.
         assert!(
-            slab >= N && slab + N * N + 64 <= padded.len(),
+            slab >= 64 && slab + slabs.stride + 64 <= padded.len(),
             "the padding covers every load"
         );
         Stream {
@@ -179,37 +300,28 @@ fn add_block_128(
                 (1 << (N - wrap)) - 1
             },
             low_plain: d < 64,
+            rotation: std::array::from_fn(|t| ((d + t) % N) as u8),
         }
     }));
-    streams.sort_unstable_by_key(|s| !s.low_plain);
-    let split = streams.partition_point(|s| s.low_plain);
+    let split = if by_plain_half {
+        streams.sort_unstable_by_key(|s| !s.low_plain);
+        streams.partition_point(|s| s.low_plain)
+    } else {
+        streams.len()
+    };
     let (low_plain, high_plain) = streams.split_at(split);
     const EVEN_ODD: [[u8; 64]; 2] = [interleave_indices(0), interleave_indices(16)];
     let [first_pairs, second_pairs] = EVEN_ODD.map(|i| bytes_vector(&i));
+    let p = padded.as_ptr();
     for phi0 in (0..N).step_by(PHI_ROWS) {
         // Per row j: Σ w and Σ odd of the low half (Θ < 64), then the high.
         let mut sums = [[_mm512_setzero_si512(); 4]; PHI_ROWS];
-        for (group, plain_half) in [(low_plain, 0), (high_plain, 1)] {
+        for (group, low_plain) in [(low_plain, true), (high_plain, false)] {
             for s in group {
+                // Rows R₀ = (Φ₀ − A_i) mod N .. R₀ + PHI_ROWS, contiguous.
+                let base = p.wrapping_add(s.slab + (phi0 + N - s.a_i) % N * N);
                 for (j, sums) in sums.iter_mut().enumerate() {
-                    let row = s.slab + (phi0 + j + N - s.a_i) % N * N;
-                    let p = padded.as_ptr();
-                    // SAFETY: `row` is a row of the slab and `plain`, `wrap`
-                    // are below N, so the loads read within `slab − N ..
-                    // slab + N² + 64`, inside `padded` (asserted above).
-                    let (plain, first, second) = unsafe {
-                        (
-                            _mm512_loadu_si512(p.add(row + s.plain).cast()),
-                            _mm512_loadu_si512(p.add(row + s.wrap).cast()),
-                            _mm512_loadu_si512(p.add(row + s.wrap - N).cast()),
-                        )
-                    };
-                    let wrapped = _mm512_mask_blend_epi8(s.from_first, second, first);
-                    let halves = if plain_half == 0 {
-                        [plain, wrapped]
-                    } else {
-                        [wrapped, plain]
-                    };
+                    let halves = halves(base.wrapping_add(j * N), s, low_plain);
                     for (h, w) in halves.into_iter().enumerate() {
                         sums[2 * h] = _mm512_add_epi16(sums[2 * h], w);
                         sums[2 * h + 1] =
@@ -232,6 +344,10 @@ fn add_block_128(
 
 /// Grid rows the N = 128 kernel keeps in registers at once.
 const PHI_ROWS: usize = 4;
+const _: () = assert!(
+    PHI_ROWS - 1 <= REPEATED_ROWS && 128 % PHI_ROWS == 0,
+    "a block's rows are contiguous"
+);
 
 /// 16-bit permute indices that interleave lanes `from..from + 16` of two
 /// vectors: `a[from], b[from], a[from + 1], …` (b's lanes are 32..64).
