@@ -4,16 +4,17 @@
 //! portable kernel.
 
 use std::arch::x86_64::{
-    __m512, __m512i, _mm512_add_epi16, _mm512_add_pd, _mm512_add_ps, _mm512_castps512_ps256,
-    _mm512_castsi512_si256, _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask,
-    _mm512_cvtepu16_epi32, _mm512_cvtps_pd, _mm512_extractf32x8_ps, _mm512_extracti64x4_epi64,
-    _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_blend_epi8, _mm512_mask_mov_epi32,
-    _mm512_maskz_mov_ps, _mm512_max_epi32, _mm512_min_epi32, _mm512_min_epu32, _mm512_mul_ps,
-    _mm512_permutex2var_epi8, _mm512_permutex2var_epi16, _mm512_permutex2var_epi64,
-    _mm512_permutex2var_ps, _mm512_reduce_max_epi32, _mm512_set1_epi32, _mm512_setzero_pd,
-    _mm512_setzero_ps, _mm512_setzero_si512, _mm512_slli_epi16, _mm512_sllv_epi32,
-    _mm512_srli_epi16, _mm512_srli_epi32, _mm512_storeu_pd, _mm512_storeu_si512, _mm512_sub_epi16,
-    _mm512_sub_epi32, _mm512_unpackhi_epi16, _mm512_unpacklo_epi16,
+    __m512, __m512i, _mm512_add_epi8, _mm512_add_epi16, _mm512_add_pd, _mm512_add_ps,
+    _mm512_and_si512, _mm512_castps512_ps256, _mm512_castsi512_si256, _mm512_cmpeq_epi32_mask,
+    _mm512_cmplt_epi32_mask, _mm512_cvtepu16_epi32, _mm512_cvtps_pd, _mm512_extractf32x8_ps,
+    _mm512_extracti64x4_epi64, _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_blend_epi8,
+    _mm512_mask_mov_epi32, _mm512_maskz_mov_ps, _mm512_max_epi32, _mm512_min_epi32,
+    _mm512_min_epu32, _mm512_mul_ps, _mm512_permutex2var_epi8, _mm512_permutex2var_epi16,
+    _mm512_permutex2var_epi64, _mm512_permutex2var_ps, _mm512_reduce_max_epi32, _mm512_set1_epi8,
+    _mm512_set1_epi32, _mm512_setzero_pd, _mm512_setzero_ps, _mm512_setzero_si512,
+    _mm512_slli_epi16, _mm512_sllv_epi32, _mm512_srli_epi16, _mm512_srli_epi32, _mm512_storeu_pd,
+    _mm512_storeu_si512, _mm512_sub_epi16, _mm512_sub_epi32, _mm512_unpackhi_epi16,
+    _mm512_unpacklo_epi16,
 };
 
 use super::{
@@ -42,10 +43,10 @@ pub(super) fn score(
     scratch: &mut LutScratch,
     scale: f64,
 ) -> Summary {
-    vote(slabs, corr, scratch, |block, out, streams| {
+    let top = vote(slabs, corr, scratch, |block, out, streams| {
         add_block_128_blend(slabs, block, out, streams)
     });
-    summarise(&scratch.levels, scale)
+    summarise_voted(&scratch.levels, top, scale)
 }
 
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
@@ -56,10 +57,10 @@ pub(super) fn score_vbmi(
     scale: f64,
 ) -> Summary {
     // The closure inherits this function's target features.
-    vote(slabs, corr, scratch, |block, out, streams| {
+    let top = vote(slabs, corr, scratch, |block, out, streams| {
         add_block_128_permute(slabs, block, out, streams)
     });
-    summarise(&scratch.levels, scale)
+    summarise_voted(&scratch.levels, top, scale)
 }
 
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
@@ -89,65 +90,68 @@ pub(super) fn rotation_vbmi(
 }
 
 /// The vote, with `block_128` adding a block of correspondences for
-/// N = 128 (the two rotations below).
+/// N = 128 (the two rotations below); for a single such block, the
+/// per-lane top two of the levels, taken as they are written.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn vote(
     slabs: &Slabs<'_>,
     corr: &[BinnedCorrespondence],
     scratch: &mut LutScratch,
-    mut block_128: impl FnMut(&[BinnedCorrespondence], BlockSums<'_>, &mut Vec<Stream>),
-) {
+    mut block_128: impl FnMut(&[BinnedCorrespondence], BlockSums<'_>, &mut Vec<Stream>) -> TopTwo,
+) -> Option<TopTwo> {
     let n = slabs.n;
     if n == 128 && corr.len() <= BLOCK {
         // One block: its sums go straight into the levels, without a 16-bit
-        // grid to clear, fill and convert.
-        scratch.levels.clear();
-        scratch.levels.reserve(n * n);
+        // grid to clear, fill and convert. Every level is overwritten, so
+        // levels left from the last vote need no clearing.
+        scratch.levels.resize(n * n, 0);
         let out = BlockSums::Levels(&mut scratch.levels);
-        block_128(corr, out, &mut scratch.streams);
-        return;
+        return Some(block_128(corr, out, &mut scratch.streams));
     }
     // The closure inherits this function's target features.
     vote_blocks(n, corr, scratch, |block, acc, streams| match n {
         16 => add_block_16(slabs, block, acc),
-        128 => block_128(block, BlockSums::Add(acc), streams),
+        128 => {
+            block_128(block, BlockSums::Add(acc), streams);
+        }
         _ => add_block_generic(n, slabs, block, acc),
     });
+    None
 }
 
 /// Where the N = 128 kernel puts a block's cost sums.
 enum BlockSums<'a> {
     /// Added into a 16-bit grid, one block of several (see `vote_blocks`).
     Add(&'a mut [u16]),
-    /// Appended, negated and widened, to empty level sums: the only block.
-    Levels(&'a mut Vec<i32>),
+    /// Written, negated and widened, over the N² level sums: the only
+    /// block.
+    Levels(&'a mut [i32]),
 }
 
 impl BlockSums<'_> {
-    /// Puts the sums of grid cells `at..at + 32` (in order: the levels are
-    /// appended row by row, Θ ascending).
+    /// Puts the sums of grid cells `at..at + 32` (`at` a multiple of 32);
+    /// the levels written are also taken into `top`.
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-    fn put(&mut self, at: usize, sums: __m512i) {
+    fn put(&mut self, at: usize, sums: __m512i, top: &mut TopTwo) {
         match self {
             BlockSums::Add(acc) => add_to(acc, at, sums),
             BlockSums::Levels(levels) => {
-                debug_assert_eq!(levels.len(), at, "cells in order");
                 let zero = _mm512_setzero_si512();
                 let halves = [
                     _mm512_cvtepu16_epi32(_mm512_castsi512_si256(sums)),
                     _mm512_cvtepu16_epi32(_mm512_extracti64x4_epi64::<1>(sums)),
                 ];
-                let mut negated = [0i32; 32];
                 for (k, half) in halves.into_iter().enumerate() {
-                    let chunk = &mut negated[16 * k..16 * (k + 1)];
+                    let negated = _mm512_sub_epi32(zero, half);
+                    let chunk = &mut levels[at + 16 * k..at + 16 * (k + 1)];
                     // SAFETY: `chunk` holds 16 writable i32; unaligned store.
-                    unsafe {
-                        _mm512_storeu_si512(chunk.as_mut_ptr().cast(), _mm512_sub_epi32(zero, half))
-                    }
+                    unsafe { _mm512_storeu_si512(chunk.as_mut_ptr().cast(), negated) }
+                    // Cells `at + 16k ..` are lanes 0..16 (`at` is a multiple
+                    // of 32); the way only spreads the dependency chains.
+                    top.take((at / 16 + k) % WAYS, negated);
                 }
-                levels.extend_from_slice(&negated);
             }
         }
     }
@@ -188,7 +192,7 @@ fn add_block_128_blend(
     corr: &[BinnedCorrespondence],
     out: BlockSums<'_>,
     streams: &mut Vec<Stream>,
-) {
+) -> TopTwo {
     const N: usize = 128;
     add_block_128(slabs, corr, out, streams, true, |row, s, low_plain| {
         // SAFETY: `row` is row 0 ..= N + 2 of a slab and `plain`, `wrap`
@@ -207,7 +211,7 @@ fn add_block_128_blend(
         } else {
             [wrapped, plain]
         }
-    });
+    })
 }
 
 /// [`add_block_128`] with the VBMI rotation: the row's two cache lines by
@@ -223,7 +227,7 @@ fn add_block_128_permute(
     corr: &[BinnedCorrespondence],
     out: BlockSums<'_>,
     streams: &mut Vec<Stream>,
-) {
+) -> TopTwo {
     // The closure inherits this function's target features.
     add_block_128(slabs, corr, out, streams, false, |row, s, _| {
         // SAFETY: `row` is row 0 ..= N + 2 of a slab, whose 128 bytes lie
@@ -240,7 +244,7 @@ fn add_block_128_permute(
             _mm512_permutex2var_epi8(first, index, second),
             _mm512_permutex2var_epi8(second, index, first),
         ]
-    });
+    })
 }
 
 /// N = 128, Φ outermost in blocks of [`PHI_ROWS`] rows, so that those grid
@@ -262,6 +266,9 @@ fn add_block_128_permute(
 /// is `even + 256 · odd` (entries 2t and 2t + 1), so the registers hold
 /// `Σ w` and `Σ (w >> 8)` per half, and `Σ even = Σ w − 256 · Σ odd` modulo
 /// 2¹⁶ is exact, because both sums are below 2¹⁶.
+///
+/// Returns the top two of the levels written, for [`summarise_voted`] (the
+/// initial value when the sums are added to a 16-bit grid).
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn add_block_128(
@@ -271,7 +278,7 @@ fn add_block_128(
     streams: &mut Vec<Stream>,
     by_plain_half: bool,
     halves: impl Fn(*const u8, &Stream, bool) -> [__m512i; 2],
-) {
+) -> TopTwo {
     const N: usize = 128;
     let padded = slabs.padded;
     assert_eq!(
@@ -280,7 +287,8 @@ fn add_block_128(
         "slabs with repeated rows"
     );
     streams.clear();
-    streams.extend(corr.iter().map(|c| {
+    let iota = bytes_vector(&IOTA);
+    for c in corr {
         let (a_i, d) = shifts(N, c);
         let (plain, wrap) = if d < 64 { (d, d + 64) } else { (d - 64, d) };
         let slab = PAD_BEFORE + usize::from(c.z) * slabs.stride;
@@ -289,7 +297,15 @@ fn add_block_128(
             slab >= 64 && slab + slabs.stride + 64 <= padded.len(),
             "the padding covers every load"
         );
-        Stream {
+        let mut rotation = [0u8; 64];
+        // d < 128: the byte sums stay below 256, the mask takes them mod N.
+        let indices = _mm512_and_si512(
+            _mm512_add_epi8(iota, _mm512_set1_epi8(d as i8)),
+            _mm512_set1_epi8((N - 1) as i8),
+        );
+        // SAFETY: `rotation` holds 64 writable bytes; unaligned store.
+        unsafe { _mm512_storeu_si512(rotation.as_mut_ptr().cast(), indices) }
+        streams.push(Stream {
             slab,
             a_i,
             plain,
@@ -300,9 +316,9 @@ fn add_block_128(
                 (1 << (N - wrap)) - 1
             },
             low_plain: d < 64,
-            rotation: std::array::from_fn(|t| ((d + t) % N) as u8),
-        }
-    }));
+            rotation,
+        });
+    }
     let split = if by_plain_half {
         streams.sort_unstable_by_key(|s| !s.low_plain);
         streams.partition_point(|s| s.low_plain)
@@ -313,6 +329,7 @@ fn add_block_128(
     const EVEN_ODD: [[u8; 64]; 2] = [interleave_indices(0), interleave_indices(16)];
     let [first_pairs, second_pairs] = EVEN_ODD.map(|i| bytes_vector(&i));
     let p = padded.as_ptr();
+    let mut top = TopTwo::new();
     for phi0 in (0..N).step_by(PHI_ROWS) {
         // Per row j: Σ w and Σ odd of the low half (Θ < 64), then the high.
         let mut sums = [[_mm512_setzero_si512(); 4]; PHI_ROWS];
@@ -335,12 +352,27 @@ fn add_block_128(
                 let (all, odd) = (sums[2 * h], sums[2 * h + 1]);
                 let even = _mm512_sub_epi16(all, _mm512_slli_epi16::<8>(odd));
                 let at = (phi0 + j) * N + 64 * h;
-                out.put(at, _mm512_permutex2var_epi16(even, first_pairs, odd));
-                out.put(at + 32, _mm512_permutex2var_epi16(even, second_pairs, odd));
+                let pairs = [first_pairs, second_pairs];
+                for (k, pairs) in pairs.into_iter().enumerate() {
+                    let sums = _mm512_permutex2var_epi16(even, pairs, odd);
+                    out.put(at + 32 * k, sums, &mut top);
+                }
             }
         }
     }
+    top
 }
+
+/// `0, 1, …, 63`.
+const IOTA: [u8; 64] = {
+    let mut bytes = [0u8; 64];
+    let mut t = 0;
+    while t < 64 {
+        bytes[t] = t as u8;
+        t += 1;
+    }
+    bytes
+};
 
 /// Grid rows the N = 128 kernel keeps in registers at once.
 const PHI_ROWS: usize = 4;
@@ -444,45 +476,100 @@ fn load_i32(grid: &[i32], at: usize) -> __m512i {
     unsafe { _mm512_loadu_si512(chunk.as_ptr().cast()) }
 }
 
+/// Independent pairs of registers in [`TopTwo`].
+const WAYS: usize = 4;
+
+/// Per lane (index mod 16) the two largest values taken, with
+/// multiplicity, in [`WAYS`] independent pairs of registers (one pair would
+/// be a chain of dependent max operations).
+#[derive(Clone, Copy)]
+struct TopTwo {
+    first: [__m512i; WAYS],
+    second: [__m512i; WAYS],
+}
+
+impl TopTwo {
+    /// Nothing taken yet.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+    fn new() -> Self {
+        let min = [_mm512_set1_epi32(i32::MIN); WAYS];
+        Self {
+            first: min,
+            second: min,
+        }
+    }
+
+    /// Takes 16 values, one per lane, into pair `way`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+    fn take(&mut self, way: usize, v: __m512i) {
+        let (first, second) = (&mut self.first[way], &mut self.second[way]);
+        *second = _mm512_max_epi32(*second, _mm512_min_epi32(*first, v));
+        *first = _mm512_max_epi32(*first, v);
+    }
+
+    /// The pairs merged: the two largest of a union are its largest first
+    /// and the largest of the seconds and the smaller first, whatever the
+    /// order.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+    fn merged(&self) -> (__m512i, __m512i) {
+        let mut merged = (self.first[0], self.second[0]);
+        for k in 1..WAYS {
+            let (f, s) = merged;
+            merged = (
+                _mm512_max_epi32(f, self.first[k]),
+                _mm512_max_epi32(
+                    _mm512_max_epi32(s, self.second[k]),
+                    _mm512_min_epi32(f, self.first[k]),
+                ),
+            );
+        }
+        merged
+    }
+}
+
 /// The summary of `super::summarise`, bit for bit: the first maximum and
 /// the second value from one pass keeping each lane's two largest values,
 /// the sum with [`terms16`] on 16 lanes in the lane order of `rest_sum`.
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn summarise(grid: &[i32], scale: f64) -> Summary {
     let body = grid.len() - grid.len() % SUM_LANES;
-    // Per lane the two largest values with multiplicity, in `WAYS`
-    // independent pairs of registers (one pair would be a chain of
-    // dependent max operations), then merged: the two largest of a union
-    // are its largest first and the largest of the seconds and the smaller
-    // first, whatever the order.
-    const WAYS: usize = 4;
-    let mut first = [_mm512_set1_epi32(i32::MIN); WAYS];
-    let mut second = first;
+    let mut top = TopTwo::new();
     let ways = body - body % (WAYS * SUM_LANES);
-    let mut take_vector = |k: usize, v: __m512i| {
-        second[k] = _mm512_max_epi32(second[k], _mm512_min_epi32(first[k], v));
-        first[k] = _mm512_max_epi32(first[k], v);
-    };
     for values in grid[..ways].chunks_exact(WAYS * SUM_LANES) {
         for k in 0..WAYS {
-            take_vector(k, load_i32(values, k * SUM_LANES));
+            top.take(k, load_i32(values, k * SUM_LANES));
         }
     }
     for values in grid[ways..body].chunks_exact(SUM_LANES) {
-        take_vector(0, load_i32(values, 0));
+        top.take(0, load_i32(values, 0));
     }
-    let mut merged = (first[0], second[0]);
-    for k in 1..WAYS {
-        let (f, s) = merged;
-        merged = (
-            _mm512_max_epi32(f, first[k]),
-            _mm512_max_epi32(
-                _mm512_max_epi32(s, second[k]),
-                _mm512_min_epi32(f, first[k]),
-            ),
-        );
+    summarise_top(grid, &top, scale)
+}
+
+/// [`summarise`] of levels from [`vote`]: with the top two taken while the
+/// N = 128 kernel wrote them (every level, and no tail: N² is a multiple
+/// of 16), without a pass to find them.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+fn summarise_voted(grid: &[i32], top: Option<TopTwo>, scale: f64) -> Summary {
+    match top {
+        Some(top) => {
+            debug_assert_eq!(grid.len() % SUM_LANES, 0, "no tail");
+            summarise_top(grid, &top, scale)
+        }
+        None => summarise(grid, scale),
     }
-    let (first, second) = merged;
+}
+
+/// [`summarise`] once every value of the body (all but the last
+/// `len mod 16`) is in `top`.
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+fn summarise_top(grid: &[i32], top: &TopTwo, scale: f64) -> Summary {
+    let body = grid.len() - grid.len() % SUM_LANES;
+    let (first, second) = top.merged();
     // The two largest values with multiplicity: over the lanes' largest,
     // then the larger of the lanes' second largest and the largest lane
     // value left after taking out one lane holding the maximum; then the
