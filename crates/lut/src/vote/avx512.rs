@@ -4,17 +4,17 @@
 //! portable kernel.
 
 use std::arch::x86_64::{
-    __m512, __m512i, _mm512_add_epi8, _mm512_add_epi16, _mm512_add_pd, _mm512_add_ps,
-    _mm512_and_si512, _mm512_castps512_ps256, _mm512_castsi512_si256, _mm512_cmpeq_epi32_mask,
-    _mm512_cmplt_epi32_mask, _mm512_cvtepu16_epi32, _mm512_cvtps_pd, _mm512_extractf32x8_ps,
-    _mm512_extracti64x4_epi64, _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_blend_epi8,
-    _mm512_mask_mov_epi32, _mm512_maskz_mov_ps, _mm512_max_epi32, _mm512_min_epi32,
-    _mm512_min_epu32, _mm512_mul_ps, _mm512_permutex2var_epi8, _mm512_permutex2var_epi16,
-    _mm512_permutex2var_epi64, _mm512_permutex2var_ps, _mm512_reduce_max_epi32, _mm512_set1_epi8,
-    _mm512_set1_epi32, _mm512_setzero_pd, _mm512_setzero_ps, _mm512_setzero_si512,
-    _mm512_slli_epi16, _mm512_sllv_epi32, _mm512_srli_epi16, _mm512_srli_epi32, _mm512_storeu_pd,
-    _mm512_storeu_si512, _mm512_sub_epi16, _mm512_sub_epi32, _mm512_unpackhi_epi16,
-    _mm512_unpacklo_epi16,
+    __m512, __m512i, _mm512_add_epi8, _mm512_add_epi16, _mm512_add_epi32, _mm512_add_pd,
+    _mm512_add_ps, _mm512_and_si512, _mm512_castps512_ps256, _mm512_castsi512_si256,
+    _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask, _mm512_cvtepu16_epi32, _mm512_cvtps_pd,
+    _mm512_extractf32x8_ps, _mm512_extracti64x4_epi64, _mm512_loadu_ps, _mm512_loadu_si512,
+    _mm512_mask_blend_epi8, _mm512_mask_mov_epi32, _mm512_maskz_mov_ps, _mm512_max_epi32,
+    _mm512_min_epi32, _mm512_min_epu32, _mm512_mul_ps, _mm512_permutex2var_epi8,
+    _mm512_permutex2var_epi16, _mm512_permutex2var_epi64, _mm512_permutex2var_ps,
+    _mm512_reduce_max_epi32, _mm512_set1_epi8, _mm512_set1_epi32, _mm512_setzero_pd,
+    _mm512_setzero_si512, _mm512_slli_epi16, _mm512_sllv_epi32, _mm512_srli_epi16,
+    _mm512_srli_epi32, _mm512_srlv_epi32, _mm512_storeu_pd, _mm512_storeu_si512, _mm512_sub_epi16,
+    _mm512_sub_epi32, _mm512_unpackhi_epi16, _mm512_unpacklo_epi16,
 };
 
 use super::{
@@ -619,21 +619,36 @@ fn first_index_of(grid: &[i32], body: usize, value: i32) -> usize {
         .expect("the grid holds its maximum")
 }
 
-/// The tables of [`LevelExp`] in registers: each 32-entry table is two
+/// [`LevelExp`] in registers for [`terms16`]: each 32-entry table is two
 /// vectors, looked up with one `vpermt2ps` (which reads the low five bits
-/// of each index).
+/// of each index), and the shift level, the cap and the shift counts in
+/// every lane.
+///
+/// With `x = d << b` (`b = F − s`, [`LevelExp::parts`]) the digit at bit
+/// `p ≥ b` of `x` is the one at bit `p − b` of `d`, so for F ≥ 10 the upper
+/// digits are read from `d` with one right shift each, and the lowest,
+/// `(d << b) & 31`, is a lookup of `d`'s low five bits in the lowest
+/// digit's table remapped to entries `(m << b) & 31`: the same indices and
+/// entries as [`LevelExp::term`], one shift fewer per term. For F = 5 (at
+/// most 2⁵ levels per nat, where `b` can pass 5) the terms take `x`
+/// itself, as `LevelExp::term` does.
 #[derive(Clone, Copy)]
-struct Tables {
+struct TermParams {
     hi: [__m512; 2],
     l5: [__m512; 2],
     l10: [__m512; 2],
     l15: [__m512; 2],
+    shift: __m512i,
+    zero_from: __m512i,
+    /// For F = 5: `b`; above: the right shifts of `d` to the digits at
+    /// bits F, F − 5 (and F − 10) of `x`.
+    counts: [__m512i; 3],
 }
 
-impl Tables {
+impl TermParams {
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-    fn new() -> Self {
+    fn new(exp: LevelExp, shift: i32) -> Self {
         let halves = |table: &[f32; 32]| {
             // SAFETY: `table` holds 32 readable f32, 16 per load.
             unsafe {
@@ -643,54 +658,89 @@ impl Tables {
                 ]
             }
         };
+        let (zero_from, b) = exp.parts();
+        // b ≤ 21 (see `LevelExp::new`), so every count below is in 0..32.
+        let b = b as i32;
+        let remapped = |table: &[f32; 32]| {
+            let t = halves(table);
+            let index = |from: i32| {
+                let m = _mm512_add_epi32(bytes_vector(&LANE_INDICES), _mm512_set1_epi32(from));
+                _mm512_and_si512(
+                    _mm512_sllv_epi32(m, _mm512_set1_epi32(b)),
+                    _mm512_set1_epi32(31),
+                )
+            };
+            [
+                _mm512_permutex2var_ps(t[0], index(0), t[1]),
+                _mm512_permutex2var_ps(t[0], index(16), t[1]),
+            ]
+        };
+        let digits = exp.digits();
+        let fraction_bits = 5 * (digits as i32 - 1);
+        let count = |p: i32| _mm512_set1_epi32(if digits == 2 { b } else { p - b });
         Self {
             hi: halves(&exp_tables::HI),
             l5: halves(&exp_tables::L5),
-            l10: halves(&exp_tables::L10),
-            l15: halves(&exp_tables::L15),
+            l10: if digits == 3 {
+                remapped(&exp_tables::L10)
+            } else {
+                halves(&exp_tables::L10)
+            },
+            l15: if digits == 4 {
+                remapped(&exp_tables::L15)
+            } else {
+                halves(&exp_tables::L15)
+            },
+            shift: _mm512_set1_epi32(shift),
+            // The cap is below 2³¹ (see `LevelExp::new`).
+            zero_from: _mm512_set1_epi32(zero_from as i32),
+            counts: [
+                count(fraction_bits),
+                count(fraction_bits - 5),
+                count(fraction_bits - 10),
+            ],
         }
     }
 }
 
+/// `0, 1, …, 15` as 32-bit lanes.
+const LANE_INDICES: [u8; 64] = {
+    let mut bytes = [0u8; 64];
+    let mut lane = 0;
+    while lane < 16 {
+        bytes[4 * lane] = lane as u8;
+        lane += 1;
+    }
+    bytes
+};
+
 /// `LevelExp::term` on 16 lanes for `LevelExp::digits() == DIGITS`, the
 /// same integers and the same products in the same order, so each lane is
-/// bit-identical to it. `shift_v`, `zero_from` and `bits` hold the shift
-/// level, `LevelExp`'s cap and its left shift in every lane.
+/// bit-identical to it.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn terms16<const DIGITS: u32>(
-    v: __m512i,
-    shift_v: __m512i,
-    zero_from: __m512i,
-    bits: __m512i,
-    t: &Tables,
-) -> __m512 {
+fn terms16<const DIGITS: u32>(v: __m512i, t: &TermParams) -> __m512 {
     let look =
         |table: &[__m512; 2], index: __m512i| _mm512_permutex2var_ps(table[0], index, table[1]);
     // Unsigned: a negative difference (only at the skipped maximum) is
     // capped like a large one.
-    let d = _mm512_min_epu32(_mm512_sub_epi32(shift_v, v), zero_from);
-    let x = _mm512_sllv_epi32(d, bits);
+    let d = _mm512_min_epu32(_mm512_sub_epi32(t.shift, v), t.zero_from);
+    let digit = |k: usize| _mm512_srlv_epi32(d, t.counts[k]);
     match DIGITS {
         2 => {
+            let x = _mm512_sllv_epi32(d, t.counts[0]);
             let h = _mm512_min_epu32(_mm512_srli_epi32::<5>(x), _mm512_set1_epi32(31));
             _mm512_mul_ps(look(&t.hi, h), look(&t.l5, x))
         }
         // For s > 5 the capped x is at most 31 nats: h needs no clamp.
         3 => {
-            let p = _mm512_mul_ps(
-                look(&t.hi, _mm512_srli_epi32::<10>(x)),
-                look(&t.l5, _mm512_srli_epi32::<5>(x)),
-            );
-            _mm512_mul_ps(p, look(&t.l10, x))
+            let p = _mm512_mul_ps(look(&t.hi, digit(0)), look(&t.l5, digit(1)));
+            _mm512_mul_ps(p, look(&t.l10, d))
         }
         _ => {
-            let p = _mm512_mul_ps(
-                look(&t.hi, _mm512_srli_epi32::<15>(x)),
-                look(&t.l5, _mm512_srli_epi32::<10>(x)),
-            );
-            let p = _mm512_mul_ps(p, look(&t.l10, _mm512_srli_epi32::<5>(x)));
-            _mm512_mul_ps(p, look(&t.l15, x))
+            let p = _mm512_mul_ps(look(&t.hi, digit(0)), look(&t.l5, digit(1)));
+            let p = _mm512_mul_ps(p, look(&t.l10, digit(2)));
+            _mm512_mul_ps(p, look(&t.l15, d))
         }
     }
 }
@@ -709,26 +759,47 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
     }
 }
 
-/// [`rest_sum`] for `LevelExp::digits() == DIGITS`.
+/// The f32 sum `(t₀ + t₁) + (t₂ + t₃)` of the terms of the group of
+/// [`SUM_GROUP`] chunks at `at` (without index `skip`, if given), or
+/// `None` if every value is below `negligible` (all terms exact zeros).
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+fn group_sum<const DIGITS: u32>(
+    grid: &[i32],
+    at: usize,
+    skip: Option<usize>,
+    negligible: __m512i,
+    params: &TermParams,
+) -> Option<__m512> {
+    let v: [__m512i; SUM_GROUP] = std::array::from_fn(|j| load_i32(grid, at + j * SUM_LANES));
+    let top = _mm512_max_epi32(_mm512_max_epi32(v[0], v[1]), _mm512_max_epi32(v[2], v[3]));
+    if _mm512_cmplt_epi32_mask(top, negligible) == u16::MAX {
+        return None;
+    }
+    let t: [__m512; SUM_GROUP] = std::array::from_fn(|j| {
+        let terms = terms16::<DIGITS>(v[j], params);
+        let from = at + j * SUM_LANES;
+        match skip {
+            Some(skip) if (from..from + SUM_LANES).contains(&skip) => {
+                _mm512_maskz_mov_ps(!(1u16 << (skip - from)), terms)
+            }
+            _ => terms,
+        }
+    });
+    Some(_mm512_add_ps(
+        _mm512_add_ps(t[0], t[1]),
+        _mm512_add_ps(t[2], t[3]),
+    ))
+}
+
+/// [`rest_sum`] for `LevelExp::digits() == DIGITS`. The groups before and
+/// after the one holding `skip` run without checking for it.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn rest_sum_with<const DIGITS: u32>(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
     let body = grid.len() - grid.len() % SUM_LANES;
     let negligible = _mm512_set1_epi32(exp.negligible_below(shift));
-    let tables = Tables::new();
-    let (zero_from, bits) = exp.parts();
-    let shift_v = _mm512_set1_epi32(shift);
-    // The cap is below 2³¹ and the shift below 32 (see `LevelExp::new`).
-    let zero_from = _mm512_set1_epi32(zero_from as i32);
-    let bits = _mm512_set1_epi32(bits as i32);
-    // The terms of the chunk at `from`, without the skipped index.
-    let without_skip = |from: usize, terms: __m512| {
-        if (from..from + SUM_LANES).contains(&skip) {
-            _mm512_maskz_mov_ps(!(1u16 << (skip - from)), terms)
-        } else {
-            terms
-        }
-    };
+    let params = TermParams::new(exp, shift);
     let (mut low, mut high) = (_mm512_setzero_pd(), _mm512_setzero_pd());
     let mut add = |terms: __m512| {
         low = _mm512_add_pd(low, _mm512_cvtps_pd(_mm512_castps512_ps256(terms)));
@@ -736,31 +807,34 @@ fn rest_sum_with<const DIGITS: u32>(grid: &[i32], skip: usize, shift: i32, exp: 
     };
     let group = SUM_GROUP * SUM_LANES;
     let groups = body - body % group;
-    for (g, values) in grid[..groups].chunks_exact(group).enumerate() {
-        let at = g * group;
-        let v: [__m512i; SUM_GROUP] = std::array::from_fn(|j| load_i32(values, j * SUM_LANES));
-        let below = v
-            .iter()
-            .fold(u16::MAX, |m, &v| m & _mm512_cmplt_epi32_mask(v, negligible));
-        if below == u16::MAX {
-            continue;
+    // The start of the group holding `skip` (`groups` if none does).
+    let skip_group = if skip < groups {
+        skip - skip % group
+    } else {
+        groups
+    };
+    for at in (0..skip_group).step_by(group) {
+        if let Some(t) = group_sum::<DIGITS>(grid, at, None, negligible, &params) {
+            add(t);
         }
-        let mut t = [_mm512_setzero_ps(); SUM_GROUP];
-        for (j, (t, &v)) in t.iter_mut().zip(&v).enumerate() {
-            // Called directly: a closure here is not inlined.
-            let terms = terms16::<DIGITS>(v, shift_v, zero_from, bits, &tables);
-            // Per chunk, with a constant index: a computed one would send
-            // the four terms through the stack.
-            *t = without_skip(at + j * SUM_LANES, terms);
+    }
+    if skip_group < groups
+        && let Some(t) = group_sum::<DIGITS>(grid, skip_group, Some(skip), negligible, &params)
+    {
+        add(t);
+    }
+    for at in (skip_group + group..groups).step_by(group) {
+        if let Some(t) = group_sum::<DIGITS>(grid, at, None, negligible, &params) {
+            add(t);
         }
-        add(_mm512_add_ps(
-            _mm512_add_ps(t[0], t[1]),
-            _mm512_add_ps(t[2], t[3]),
-        ));
     }
     for at in (groups..body).step_by(SUM_LANES) {
-        let t = terms16::<DIGITS>(load_i32(grid, at), shift_v, zero_from, bits, &tables);
-        add(without_skip(at, t));
+        let t = terms16::<DIGITS>(load_i32(grid, at), &params);
+        add(if (at..at + SUM_LANES).contains(&skip) {
+            _mm512_maskz_mov_ps(!(1u16 << (skip - at)), t)
+        } else {
+            t
+        });
     }
     let mut lanes = [0f64; SUM_LANES];
     // SAFETY: `lanes` holds 16 writable f64, 8 per store.
@@ -786,18 +860,11 @@ mod tests {
     /// `terms16` on the 16 values from `v`.
     #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
     fn terms_of(v: &[i32; 16], shift: i32, exp: LevelExp) -> [f32; 16] {
-        let (zero_from, bits) = exp.parts();
-        let args = (
-            load_i32(v, 0),
-            _mm512_set1_epi32(shift),
-            _mm512_set1_epi32(zero_from as i32),
-            _mm512_set1_epi32(bits as i32),
-            Tables::new(),
-        );
+        let (v, params) = (load_i32(v, 0), TermParams::new(exp, shift));
         let t = match exp.digits() {
-            2 => terms16::<2>(args.0, args.1, args.2, args.3, &args.4),
-            3 => terms16::<3>(args.0, args.1, args.2, args.3, &args.4),
-            _ => terms16::<4>(args.0, args.1, args.2, args.3, &args.4),
+            2 => terms16::<2>(v, &params),
+            3 => terms16::<3>(v, &params),
+            _ => terms16::<4>(v, &params),
         };
         let mut out = [0f32; 16];
         // SAFETY: `out` holds 16 writable f32.
