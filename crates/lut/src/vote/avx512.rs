@@ -6,15 +6,16 @@
 use std::arch::x86_64::{
     __m512, __m512i, _mm512_add_epi8, _mm512_add_epi16, _mm512_add_epi32, _mm512_add_pd,
     _mm512_add_ps, _mm512_and_si512, _mm512_castps512_ps256, _mm512_castsi512_si256,
-    _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask, _mm512_cvtepu16_epi32, _mm512_cvtps_pd,
-    _mm512_extractf32x8_ps, _mm512_extracti64x4_epi64, _mm512_loadu_ps, _mm512_loadu_si512,
-    _mm512_mask_blend_epi8, _mm512_mask_mov_epi32, _mm512_maskz_mov_ps, _mm512_max_epi32,
-    _mm512_min_epi32, _mm512_min_epu32, _mm512_mul_ps, _mm512_permutex2var_epi8,
-    _mm512_permutex2var_epi16, _mm512_permutex2var_epi64, _mm512_permutex2var_ps,
-    _mm512_reduce_max_epi32, _mm512_set1_epi8, _mm512_set1_epi32, _mm512_setzero_pd,
-    _mm512_setzero_si512, _mm512_slli_epi16, _mm512_sllv_epi32, _mm512_srli_epi16,
-    _mm512_srli_epi32, _mm512_srlv_epi32, _mm512_storeu_pd, _mm512_storeu_si512, _mm512_sub_epi16,
-    _mm512_sub_epi32, _mm512_unpackhi_epi16, _mm512_unpacklo_epi16,
+    _mm512_cmpeq_epi16_mask, _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask,
+    _mm512_cvtepu16_epi32, _mm512_cvtps_pd, _mm512_extractf32x8_ps, _mm512_extracti64x4_epi64,
+    _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_blend_epi8, _mm512_mask_mov_epi32,
+    _mm512_maskz_mov_ps, _mm512_max_epi32, _mm512_max_epu16, _mm512_min_epi32, _mm512_min_epu16,
+    _mm512_min_epu32, _mm512_mul_ps, _mm512_permutex2var_epi8, _mm512_permutex2var_epi16,
+    _mm512_permutex2var_epi64, _mm512_permutex2var_ps, _mm512_reduce_max_epi32, _mm512_set1_epi8,
+    _mm512_set1_epi16, _mm512_set1_epi32, _mm512_setzero_pd, _mm512_setzero_si512,
+    _mm512_slli_epi16, _mm512_sllv_epi32, _mm512_srli_epi16, _mm512_srli_epi32, _mm512_srlv_epi32,
+    _mm512_storeu_pd, _mm512_storeu_si512, _mm512_sub_epi16, _mm512_sub_epi32,
+    _mm512_unpackhi_epi16, _mm512_unpacklo_epi16,
 };
 
 use super::{
@@ -90,16 +91,16 @@ pub(super) fn rotation_vbmi(
 }
 
 /// The vote, with `block_128` adding a block of correspondences for
-/// N = 128 (the two rotations below); for a single such block, the
-/// per-lane top two of the levels, taken as they are written.
+/// N = 128 (the two rotations below); for a single such block, what it
+/// gathered for the summary as it wrote the levels.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn vote(
     slabs: &Slabs<'_>,
     corr: &[BinnedCorrespondence],
     scratch: &mut LutScratch,
-    mut block_128: impl FnMut(&[BinnedCorrespondence], BlockSums<'_>, &mut Vec<Stream>) -> TopTwo,
-) -> Option<TopTwo> {
+    mut block_128: impl FnMut(&[BinnedCorrespondence], BlockSums<'_>, &mut Vec<Stream>) -> VoteTop,
+) -> Option<VoteTop> {
     let n = slabs.n;
     if n == 128 && corr.len() <= BLOCK {
         // One block: its sums go straight into the levels, without a 16-bit
@@ -130,11 +131,10 @@ enum BlockSums<'a> {
 }
 
 impl BlockSums<'_> {
-    /// Puts the sums of grid cells `at..at + 32` (`at` a multiple of 32);
-    /// the levels written are also taken into `top`.
+    /// Puts the sums of grid cells `at..at + 32`.
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-    fn put(&mut self, at: usize, sums: __m512i, top: &mut TopTwo) {
+    fn put(&mut self, at: usize, sums: __m512i) {
         match self {
             BlockSums::Add(acc) => add_to(acc, at, sums),
             BlockSums::Levels(levels) => {
@@ -148,9 +148,6 @@ impl BlockSums<'_> {
                     let chunk = &mut levels[at + 16 * k..at + 16 * (k + 1)];
                     // SAFETY: `chunk` holds 16 writable i32; unaligned store.
                     unsafe { _mm512_storeu_si512(chunk.as_mut_ptr().cast(), negated) }
-                    // Cells `at + 16k ..` are lanes 0..16 (`at` is a multiple
-                    // of 32); the way only spreads the dependency chains.
-                    top.take((at / 16 + k) % WAYS, negated);
                 }
             }
         }
@@ -192,7 +189,7 @@ fn add_block_128_blend(
     corr: &[BinnedCorrespondence],
     out: BlockSums<'_>,
     streams: &mut Vec<Stream>,
-) -> TopTwo {
+) -> VoteTop {
     const N: usize = 128;
     add_block_128(slabs, corr, out, streams, true, |row, s, low_plain| {
         // SAFETY: `row` is row 0 ..= N + 2 of a slab and `plain`, `wrap`
@@ -227,7 +224,7 @@ fn add_block_128_permute(
     corr: &[BinnedCorrespondence],
     out: BlockSums<'_>,
     streams: &mut Vec<Stream>,
-) -> TopTwo {
+) -> VoteTop {
     // The closure inherits this function's target features.
     add_block_128(slabs, corr, out, streams, false, |row, s, _| {
         // SAFETY: `row` is row 0 ..= N + 2 of a slab, whose 128 bytes lie
@@ -267,8 +264,8 @@ fn add_block_128_permute(
 /// `Σ w` and `Σ (w >> 8)` per half, and `Σ even = Σ w − 256 · Σ odd` modulo
 /// 2¹⁶ is exact, because both sums are below 2¹⁶.
 ///
-/// Returns the top two of the levels written, for [`summarise_voted`] (the
-/// initial value when the sums are added to a 16-bit grid).
+/// Returns what [`summarise_voted`] needs of the levels written (nothing
+/// taken when the sums are added to a 16-bit grid).
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn add_block_128(
@@ -278,7 +275,7 @@ fn add_block_128(
     streams: &mut Vec<Stream>,
     by_plain_half: bool,
     halves: impl Fn(*const u8, &Stream, bool) -> [__m512i; 2],
-) -> TopTwo {
+) -> VoteTop {
     const N: usize = 128;
     let padded = slabs.padded;
     assert_eq!(
@@ -329,7 +326,8 @@ fn add_block_128(
     const EVEN_ODD: [[u8; 64]; 2] = [interleave_indices(0), interleave_indices(16)];
     let [first_pairs, second_pairs] = EVEN_ODD.map(|i| bytes_vector(&i));
     let p = padded.as_ptr();
-    let mut top = TopTwo::new();
+    let mut top = VoteTop::new();
+    let levels = matches!(out, BlockSums::Levels(_));
     for phi0 in (0..N).step_by(PHI_ROWS) {
         // Per row j: Σ w and Σ odd of the low half (Θ < 64), then the high.
         let mut sums = [[_mm512_setzero_si512(); 4]; PHI_ROWS];
@@ -352,15 +350,104 @@ fn add_block_128(
                 let (all, odd) = (sums[2 * h], sums[2 * h + 1]);
                 let even = _mm512_sub_epi16(all, _mm512_slli_epi16::<8>(odd));
                 let at = (phi0 + j) * N + 64 * h;
-                let pairs = [first_pairs, second_pairs];
-                for (k, pairs) in pairs.into_iter().enumerate() {
-                    let sums = _mm512_permutex2var_epi16(even, pairs, odd);
-                    out.put(at + 32 * k, sums, &mut top);
+                out.put(at, _mm512_permutex2var_epi16(even, first_pairs, odd));
+                out.put(at + 32, _mm512_permutex2var_epi16(even, second_pairs, odd));
+                if levels {
+                    // The way only spreads the dependency chains.
+                    top.take((2 * j + h) % WAYS, even);
+                    top.take((2 * j + h + 1) % WAYS, odd);
                 }
             }
         }
+        if levels {
+            top.end_block(phi0 / PHI_ROWS);
+        }
     }
     top
+}
+
+/// Blocks of [`PHI_ROWS`] grid rows for N = 128.
+const BLOCKS_128: usize = 128 / PHI_ROWS;
+
+/// What the N = 128 vote of a single block gathers for the summary while
+/// it writes the levels, from its 16-bit cost sums (a level is minus a
+/// cost sum; one vector of them holds 32, in any order): per lane the two
+/// smallest sums with multiplicity, in [`WAYS`] independent pairs, and
+/// after each block of [`PHI_ROWS`] grid rows the smallest so far per
+/// lane, which tells the summary the block where the first maximum is.
+struct VoteTop {
+    first: [__m512i; WAYS],
+    second: [__m512i; WAYS],
+    /// `running[b]`: per lane the smallest sum in blocks `0..=b`.
+    running: [__m512i; BLOCKS_128],
+}
+
+impl VoteTop {
+    /// Nothing taken yet.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+    fn new() -> Self {
+        let max = [_mm512_set1_epi16(-1); WAYS];
+        Self {
+            first: max,
+            second: max,
+            running: [_mm512_set1_epi16(-1); BLOCKS_128],
+        }
+    }
+
+    /// Takes 32 cost sums into pair `way`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+    fn take(&mut self, way: usize, v: __m512i) {
+        let (first, second) = (&mut self.first[way], &mut self.second[way]);
+        *second = _mm512_min_epu16(*second, _mm512_max_epu16(*first, v));
+        *first = _mm512_min_epu16(*first, v);
+    }
+
+    /// Records the smallest sums so far after block `b`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+    fn end_block(&mut self, b: usize) {
+        let f = &self.first;
+        self.running[b] =
+            _mm512_min_epu16(_mm512_min_epu16(f[0], f[1]), _mm512_min_epu16(f[2], f[3]));
+    }
+
+    /// The same values as levels in a [`TopTwo`]: the two largest levels
+    /// of a lane class are among the levels of its pairs' two smallest sums.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+    fn levels(&self) -> TopTwo {
+        let zero = _mm512_setzero_si512();
+        let mut top = TopTwo::new();
+        for k in 0..WAYS {
+            for sums in [self.first[k], self.second[k]] {
+                for half in [
+                    _mm512_castsi512_si256(sums),
+                    _mm512_extracti64x4_epi64::<1>(sums),
+                ] {
+                    top.take(k, _mm512_sub_epi32(zero, _mm512_cvtepu16_epi32(half)));
+                }
+            }
+        }
+        top
+    }
+
+    /// The first block holding a level `max`, the largest level, or the
+    /// first block if none does (then the summary scans all).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+    fn first_block_with(&self, max: i32) -> usize {
+        // The largest level is minus a sum of at most 257 costs.
+        let Ok(sum) = u16::try_from(-i64::from(max)) else {
+            return 0;
+        };
+        let sum = _mm512_set1_epi16(sum as i16);
+        self.running
+            .iter()
+            .position(|&r| _mm512_cmpeq_epi16_mask(r, sum) != 0)
+            .unwrap_or(0)
+    }
 }
 
 /// `0, 1, …, 63`.
@@ -546,28 +633,36 @@ fn summarise(grid: &[i32], scale: f64) -> Summary {
     for values in grid[ways..body].chunks_exact(SUM_LANES) {
         top.take(0, load_i32(values, 0));
     }
-    summarise_top(grid, &top, scale)
+    summarise_top(grid, &top, |_| 0, scale)
 }
 
-/// [`summarise`] of levels from [`vote`]: with the top two taken while the
-/// N = 128 kernel wrote them (every level, and no tail: N² is a multiple
-/// of 16), without a pass to find them.
+/// [`summarise`] of levels from [`vote`]: with what the N = 128 kernel
+/// gathered as it wrote them (every level, and no tail: N² is a multiple
+/// of 16), without a pass to find the top two, and looking for the first
+/// maximum from the first block that holds it.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn summarise_voted(grid: &[i32], top: Option<TopTwo>, scale: f64) -> Summary {
+fn summarise_voted(grid: &[i32], top: Option<VoteTop>, scale: f64) -> Summary {
     match top {
         Some(top) => {
-            debug_assert_eq!(grid.len() % SUM_LANES, 0, "no tail");
-            summarise_top(grid, &top, scale)
+            debug_assert_eq!(grid.len(), BLOCKS_128 * PHI_ROWS * 128, "no tail");
+            let block = |max: i32| top.first_block_with(max) * PHI_ROWS * 128;
+            summarise_top(grid, &top.levels(), block, scale)
         }
         None => summarise(grid, scale),
     }
 }
 
 /// [`summarise`] once every value of the body (all but the last
-/// `len mod 16`) is in `top`.
+/// `len mod 16`) is in `top`; `scan_from(max)` is a multiple of 16 that
+/// the first index of the maximum is not below.
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn summarise_top(grid: &[i32], top: &TopTwo, scale: f64) -> Summary {
+fn summarise_top(
+    grid: &[i32],
+    top: &TopTwo,
+    scan_from: impl FnOnce(i32) -> usize,
+    scale: f64,
+) -> Summary {
     let body = grid.len() - grid.len() % SUM_LANES;
     let (first, second) = top.merged();
     // The two largest values with multiplicity: over the lanes' largest,
@@ -596,18 +691,19 @@ fn summarise_top(grid: &[i32], top: &TopTwo, scale: f64) -> Summary {
     for &v in &grid[body..] {
         take(v);
     }
-    let argmax = first_index_of(grid, body, max);
+    let argmax = first_index_of(grid, scan_from(max), body, max);
     finish_summary(argmax, max, next, scale, |exp| {
         rest_sum(grid, argmax, next, exp)
     })
 }
 
-/// The first index of `value` in `grid`, which holds it.
+/// The first index of `value` in `grid`, which holds it and not before
+/// `from` (a multiple of 16).
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn first_index_of(grid: &[i32], body: usize, value: i32) -> usize {
+fn first_index_of(grid: &[i32], from: usize, body: usize, value: i32) -> usize {
     let target = _mm512_set1_epi32(value);
-    for at in (0..body).step_by(SUM_LANES) {
+    for at in (from..body).step_by(SUM_LANES) {
         let hits = _mm512_cmpeq_epi32_mask(load_i32(grid, at), target);
         if hits != 0 {
             return at + hits.trailing_zeros() as usize;
