@@ -995,3 +995,109 @@ fn the_score_pose_is_the_best_bins_centre() {
         }
     }
 }
+
+/// Every kernel's levels against [`direct_levels`], and its score against
+/// the portable kernel's, bit for bit.
+fn check_every_kernel(table: &LutTable, c: &[BinnedCorrespondence], what: &str) -> LutScore {
+    let want = direct_levels(table, c);
+    let mut scores = Vec::new();
+    for kernel in Kernel::all_available() {
+        let mut scratch = LutScratch::default();
+        let score = table
+            .score_with(kernel, c, &mut scratch)
+            .expect("bins in range");
+        assert!(scratch.levels() == want, "{kernel:?} levels, {what}");
+        scores.push((kernel, score));
+    }
+    let (_, first) = scores[0];
+    for (kernel, score) in &scores[1..] {
+        assert_eq!(
+            (score.theta_bin, score.phi_bin),
+            (first.theta_bin, first.phi_bin),
+            "{kernel:?} bin, {what}"
+        );
+        assert_eq!(
+            score.log_odds.to_bits(),
+            first.log_odds.to_bits(),
+            "{kernel:?}, {what}"
+        );
+        assert_eq!(score.similarity.to_bits(), first.similarity.to_bits());
+    }
+    first
+}
+
+#[test]
+fn lut128_shifts_at_the_edges_match_the_formula_in_every_kernel() {
+    // Rows that wrap within a block of four, both grid halves wrapping,
+    // D = 0 (aligned), and the first and last slabs (the padding).
+    let table = random_table(128, 77);
+    let mut c = Vec::new();
+    for z in [0, 127, 64] {
+        for a_i in [0u16, 1, 2, 3, 4, 125, 126, 127] {
+            for d in [0u16, 1, 63, 64, 65, 127] {
+                c.push(BinnedCorrespondence {
+                    a_i,
+                    a_j: (a_i + d) % 128,
+                    z,
+                });
+            }
+        }
+    }
+    for count in [1, 2, 47, c.len()] {
+        check_every_kernel(&table, &c[..count], &format!("{count} at the edges"));
+    }
+}
+
+#[test]
+fn lut128_planted_maxima_are_found_first_in_every_kernel() {
+    // Each table has three trained cells in one slab: two tied for the
+    // lowest cost, one just above. One correspondence on that slab makes
+    // its shifted slab the grid: the maximum is at two poses (in Φ-blocks,
+    // lanes and halves chosen at random), the runner-up at a third, every
+    // other pose one level lower; the score must take the first maximum.
+    let n = 128u16;
+    let mut rng = Pcg64::seed_from_u64(78);
+    for trial in 0..8 {
+        let mut trainer = LutTrainer::new(&config(n)).expect("valid config");
+        let origin = trainer.binning().pose_bin_centre(PoseBin {
+            theta_bin: 0,
+            phi_bin: 0,
+        });
+        let z = rng.random_range(0..n);
+        let mut cells = Vec::new();
+        for count in [40, 40, 30] {
+            let (x, y) = (rng.random_range(0..n), rng.random_range(0..n));
+            if cells.contains(&(x, y)) {
+                continue;
+            }
+            cells.push((x, y));
+            // At pose bin (0, 0): X = A_i, Y = A_j.
+            let planted = BinnedCorrespondence { a_i: x, a_j: y, z };
+            trainer
+                .add_pair(&vec![planted; count], origin)
+                .expect("bins in range");
+        }
+        let table = trainer.finish(TrainingSetHash([trial; 32]));
+        let (a_i, a_j) = (rng.random_range(0..n), rng.random_range(0..n));
+        let one = BinnedCorrespondence { a_i, a_j, z };
+        // Once, and with the same correspondence three times and an
+        // untrained slab's (which adds a constant).
+        let other = BinnedCorrespondence {
+            a_i: 5,
+            a_j: 9,
+            z: (z + 1) % n,
+        };
+        for c in [vec![one], vec![one, other, one, one]] {
+            let score = check_every_kernel(&table, &c, &format!("trial {trial}"));
+            let levels = direct_levels(&table, &c);
+            let max = levels.iter().copied().max().expect("N² levels");
+            let first = levels.iter().position(|&l| l == max).expect("holds it");
+            let bin = usize::from(score.phi_bin) * usize::from(n) + usize::from(score.theta_bin);
+            assert_eq!(bin, first, "trial {trial}: the first maximum");
+            let ties = levels.iter().filter(|&&l| l == max).count();
+            assert_eq!(ties, 2, "trial {trial}: two tied maxima");
+            // Tied: λ = −ln(1 + Σ others / e^{max}) < 0.
+            assert!(score.log_odds < 0.0, "trial {trial}: {}", score.log_odds);
+        }
+    }
+}
