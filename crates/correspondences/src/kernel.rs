@@ -8,10 +8,11 @@
 //! candidates and re-checks every decision whose margin is below the bound
 //! with exact distances, so the final result equals the naive reference.
 //! Two sources of distances share the tiles and updates below
-//! ([`pass_core`] over a [`Tiles`]): the int8 pass of [`vnni`] (AVX-512
-//! VNNI, or AMX tiles where the process can use them; bound from the
-//! quantisation errors) where the CPU has it, and the
-//! f32 kernel otherwise (bound [`error_bound_sq`], rounding only).
+//! ([`pass_core`] over a [`Tiles`]): the quantised passes of [`vnni`]
+//! (int16 codes on AVX-512 VNNI, the default; int8 codes on VNNI or AMX
+//! tiles where the process can use them; bounds from the quantisation
+//! errors) where the CPU has them, and the f32 kernel otherwise (bound
+//! [`error_bound_sq`], rounding only).
 //!
 //! Layout: `b` is packed into panels of `NB = 16` rows stored `[k][16]` and
 //! scaled by −2, with `|b|²` as the accumulators' start, so a dot product
@@ -280,8 +281,8 @@ pub(crate) struct Approx<'p> {
     pub(crate) cols: ColTops,
     pub(crate) row_bound_sq: Vec<f64>,
     pub(crate) col_bound_sq: Vec<f64>,
-    /// The int8 packings, to recompute one row's values (see
-    /// [`Approx::row_candidates`]).
+    /// The quantised packings, to recompute one row's or column's values
+    /// (see [`Approx::row_candidates`]).
     #[cfg(target_arch = "x86_64")]
     scan: Option<vnni::RowScan<'p>>,
     #[cfg(not(target_arch = "x86_64"))]
@@ -311,7 +312,9 @@ impl Approx<'_> {
     pub(crate) fn column_candidates(&self, j: usize, limit: f64) -> Option<Vec<u32>> {
         #[cfg(target_arch = "x86_64")]
         {
-            self.scan.as_ref().and_then(|s| s.column_candidates(j, limit))
+            self.scan
+                .as_ref()
+                .and_then(|s| s.column_candidates(j, limit))
         }
         #[cfg(not(target_arch = "x86_64"))]
         {
@@ -1264,7 +1267,7 @@ fn col_update_avx512(l: &mut ColLanes, d: &[f32; NB], i: u32) {
 }
 
 /// A source of tiles of approximate squared distances for [`pass_core`]:
-/// the f32 kernel ([`F32Tiles`]) or the int8 one (`vnni::QuantTiles`).
+/// the f32 kernel ([`F32Tiles`]) or the quantised ones (`vnni::QuantTiles`).
 trait Tiles {
     /// Rows of `a`.
     fn rows(&self) -> usize;
@@ -1437,8 +1440,8 @@ fn reduce_lanes(l: &RowLanes, low_mask: u32) -> RowTop {
 pub(crate) type Pass = fn(&[f32], &[f32], usize, &PackedB, &mut [RowTop], &mut ColTops);
 
 /// Every whole approximate pass this CPU can run, by name, for tests: the
-/// f32 kernel copies and the int8 and int16 passes (which fall back to the f32 kernel
-/// on inputs out of its range).
+/// f32 kernel copies and the int8 and int16 passes (which fall back to the
+/// f32 kernel on inputs out of their range).
 #[cfg(test)]
 pub(crate) fn approximations() -> Vec<(&'static str, Approximate)> {
     let mut out: Vec<(&'static str, Approximate)> = vec![("portable", |a, b, d| {

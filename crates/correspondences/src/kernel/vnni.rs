@@ -1,7 +1,10 @@
-//! The int8 first pass (AVX-512 VNNI): the same tiles, lanes and top-k
-//! updates as the f32 kernel ([`super::pass_core`]), but the dot products are
-//! taken between 8-bit quantised descriptors with `vpdpbusd` (64 multiply-adds
-//! of u8 × i8 per instruction, four times the f32 FMA rate).
+//! The quantised first passes (AVX-512 VNNI): the same tiles, lanes and
+//! top-k updates as the f32 kernel ([`super::pass_core`]), but the dot
+//! products are taken between quantised descriptors: 8-bit codes with
+//! `vpdpbusd` (64 multiply-adds of u8 × i8 per instruction, four times the
+//! f32 FMA rate), or 16-bit codes with `vpdpwssd` (32 of i16 × i16, twice
+//! the f32 rate; [`Codes::I16`]). The int8 pass is described first; the
+//! int16 pass differs where [`Codes`] says so.
 //!
 //! Quantisation, per descriptor `x` (a row of either set): `step = max|x_k| /
 //! 127` and `code_k = round(x_k / step)` in [−127, 127], so the dequantised
@@ -36,6 +39,15 @@
 //! matcher asks for the row again ([`RowScan`]) and re-checks only the
 //! columns within twice the bound of the second.
 //!
+//! int16: codes in [−8191, 8191] for 32-d rows, two to a 32-bit lane
+//! (`[panel][group of 2 dims][row][2 codes]`, the same 64-byte vectors),
+//! both sides signed (no offset); the i32 sums stay exact, their
+//! conversion to f32 rounds once (a term of the bound). The bound is about
+//! 5e-4 on unit 32-d rows, so on SURF descriptors few decisions need a
+//! re-check; columns that do are scanned again too
+//! ([`RowScan::column_candidates`]: the codes are symmetric, so `b`'s row
+//! can take `a`'s place).
+//!
 //! x86-64 only. Used only when the CPU has AVX-512F/BW/VL/VNNI,
 //! `dim ≤ MAX_DIM` and every squared norm is at most 2¹⁰⁰ (so no f32
 //! operation can overflow); otherwise the f32 kernels run. Where the
@@ -53,10 +65,12 @@ use super::{
     key_mask, pass_core,
 };
 
-/// The largest dimension for the int8 pass: keeps `|D| < 2²⁴`.
+/// The largest dimension for the quantised passes: keeps the int8 `|D| <
+/// 2²⁴` (and int16 codes of at least ±1448).
 pub(crate) const MAX_DIM: usize = 1024;
 
-/// The largest squared norm (of a row, in f64) the int8 pass accepts: 2¹⁰⁰.
+/// The largest squared norm (of a row, in f64) the quantised passes accept:
+/// 2¹⁰⁰.
 const MAX_NORM_SQ: f64 = 1.2676506002282294e30;
 
 /// Absolute head room for subnormal results of the f32 steps after the dot
@@ -161,7 +175,10 @@ impl Panels {
     #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
     fn new(data: &[f32], dim: usize, unsigned: bool, codes: Codes) -> Self {
         use std::arch::x86_64::*;
-        assert!(!unsigned || codes == Codes::I8, "only int8 has an unsigned side");
+        assert!(
+            !unsigned || codes == Codes::I8,
+            "only int8 has an unsigned side"
+        );
         let rows = data.len() / dim;
         let panels = rows.div_ceil(NB);
         let per_group = codes.per_group();
@@ -1027,9 +1044,10 @@ mod tests {
         if !available() {
             return;
         }
-        for (width, (name, dim, a, b)) in WIDTHS.into_iter().flat_map(|w| {
-            adversarial().into_iter().map(move |case| (w, case))
-        }) {
+        for (width, (name, dim, a, b)) in WIDTHS
+            .into_iter()
+            .flat_map(|w| adversarial().into_iter().map(move |case| (w, case)))
+        {
             let (pa, pb) = packings(&a, &b, dim, width);
             let tiles = all_tiles(&pa, &pb);
             let scan = RowScan {
@@ -1074,9 +1092,10 @@ mod tests {
         if !available() {
             return;
         }
-        for (width, (name, dim, a, b)) in WIDTHS.into_iter().flat_map(|w| {
-            adversarial().into_iter().map(move |case| (w, case))
-        }) {
+        for (width, (name, dim, a, b)) in WIDTHS
+            .into_iter()
+            .flat_map(|w| adversarial().into_iter().map(move |case| (w, case)))
+        {
             let name = format!("{width:?} {name}");
             let approx = approximate(&a, &b, dim, width).expect("in range");
             let (pa, pb) = packings(&a, &b, dim, width);
@@ -1158,7 +1177,10 @@ mod tests {
         };
         let (int8, int16) = (worst(Codes::I8), worst(Codes::I16));
         assert!(int8 > 0.0 && int8 < 0.05, "{int8}");
-        assert!(int16 > 0.0 && int16 < 1e-3 && int16 * 32.0 < int8, "{int16}");
+        assert!(
+            int16 > 0.0 && int16 < 1e-3 && int16 * 32.0 < int8,
+            "{int16}"
+        );
     }
 
     /// The constants are the powers of two their docs name.
