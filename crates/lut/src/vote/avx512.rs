@@ -130,30 +130,6 @@ enum BlockSums<'a> {
     Levels(&'a mut [i32]),
 }
 
-impl BlockSums<'_> {
-    /// Puts the sums of grid cells `at..at + 32`.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-    fn put(&mut self, at: usize, sums: __m512i) {
-        match self {
-            BlockSums::Add(acc) => add_to(acc, at, sums),
-            BlockSums::Levels(levels) => {
-                let zero = _mm512_setzero_si512();
-                let halves = [
-                    _mm512_cvtepu16_epi32(_mm512_castsi512_si256(sums)),
-                    _mm512_cvtepu16_epi32(_mm512_extracti64x4_epi64::<1>(sums)),
-                ];
-                for (k, half) in halves.into_iter().enumerate() {
-                    let negated = _mm512_sub_epi32(zero, half);
-                    let chunk = &mut levels[at + 16 * k..at + 16 * (k + 1)];
-                    // SAFETY: `chunk` holds 16 writable i32; unaligned store.
-                    unsafe { _mm512_storeu_si512(chunk.as_mut_ptr().cast(), negated) }
-                }
-            }
-        }
-    }
-}
-
 /// A 64-byte vector from `bytes[at..at + 64]`.
 #[inline(always)]
 fn load(bytes: &[u8], at: usize) -> __m512i {
@@ -327,7 +303,7 @@ fn add_block_128(
     let [first_pairs, second_pairs] = EVEN_ODD.map(|i| bytes_vector(&i));
     let p = padded.as_ptr();
     let mut top = VoteTop::new();
-    let levels = matches!(out, BlockSums::Levels(_));
+    let mut running = top.running;
     for phi0 in (0..N).step_by(PHI_ROWS) {
         // Per row j: Σ w and Σ odd of the low half (Θ < 64), then the high.
         let mut sums = [[_mm512_setzero_si512(); 4]; PHI_ROWS];
@@ -345,24 +321,32 @@ fn add_block_128(
                 }
             }
         }
-        for (j, sums) in sums.iter().enumerate() {
-            for h in 0..2 {
-                let (all, odd) = (sums[2 * h], sums[2 * h + 1]);
-                let even = _mm512_sub_epi16(all, _mm512_slli_epi16::<8>(odd));
-                let at = (phi0 + j) * N + 64 * h;
-                out.put(at, _mm512_permutex2var_epi16(even, first_pairs, odd));
-                out.put(at + 32, _mm512_permutex2var_epi16(even, second_pairs, odd));
-                if levels {
-                    // The way only spreads the dependency chains.
-                    top.take((2 * j + h) % WAYS, even);
-                    top.take((2 * j + h + 1) % WAYS, odd);
+        let pairs = [first_pairs, second_pairs];
+        let cells = phi0 * N..(phi0 + PHI_ROWS) * N;
+        match &mut out {
+            BlockSums::Add(acc) => {
+                for (row, sums) in acc[cells].chunks_exact_mut(N).zip(&sums) {
+                    for h in 0..2 {
+                        let (all, odd) = (sums[2 * h], sums[2 * h + 1]);
+                        let even = _mm512_sub_epi16(all, _mm512_slli_epi16::<8>(odd));
+                        for (k, &pairs) in pairs.iter().enumerate() {
+                            let sums = _mm512_permutex2var_epi16(even, pairs, odd);
+                            add_to(row, 64 * h + 32 * k, sums);
+                        }
+                    }
                 }
             }
-        }
-        if levels {
-            top.end_block(phi0 / PHI_ROWS);
+            BlockSums::Levels(levels) => {
+                for (row, sums) in levels[cells].chunks_exact_mut(N).zip(&sums) {
+                    let (low, high) = row.split_at_mut(64);
+                    top.put_half::<0>(low, sums[0], sums[1], pairs);
+                    top.put_half::<1>(high, sums[2], sums[3], pairs);
+                }
+                running[phi0 / PHI_ROWS] = top.smallest();
+            }
         }
     }
+    top.running = running;
     top
 }
 
@@ -404,13 +388,43 @@ impl VoteTop {
         *first = _mm512_min_epu16(*first, v);
     }
 
-    /// Records the smallest sums so far after block `b`.
+    /// Per lane the smallest sum taken so far.
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-    fn end_block(&mut self, b: usize) {
+    fn smallest(&self) -> __m512i {
         let f = &self.first;
-        self.running[b] =
-            _mm512_min_epu16(_mm512_min_epu16(f[0], f[1]), _mm512_min_epu16(f[2], f[3]));
+        _mm512_min_epu16(_mm512_min_epu16(f[0], f[1]), _mm512_min_epu16(f[2], f[3]))
+    }
+
+    /// Writes the 64 levels of half `H` of a grid row into `cells` from its
+    /// `Σ w` and `Σ odd` (see [`add_block_128`]) and takes its cost sums
+    /// into pairs `2H` and `2H + 1`; `pairs` are the permutes that put the
+    /// even and odd entries back in Θ order.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+    fn put_half<const H: usize>(
+        &mut self,
+        cells: &mut [i32],
+        all: __m512i,
+        odd: __m512i,
+        pairs: [__m512i; 2],
+    ) {
+        let even = _mm512_sub_epi16(all, _mm512_slli_epi16::<8>(odd));
+        self.take(2 * H, even);
+        self.take(2 * H + 1, odd);
+        let zero = _mm512_setzero_si512();
+        for (cells, pairs) in cells.chunks_exact_mut(32).zip(pairs) {
+            let sums = _mm512_permutex2var_epi16(even, pairs, odd);
+            let halves = [
+                _mm512_castsi512_si256(sums),
+                _mm512_extracti64x4_epi64::<1>(sums),
+            ];
+            for (cells, half) in cells.chunks_exact_mut(16).zip(halves) {
+                let levels = _mm512_sub_epi32(zero, _mm512_cvtepu16_epi32(half));
+                // SAFETY: `cells` holds 16 writable i32; unaligned store.
+                unsafe { _mm512_storeu_si512(cells.as_mut_ptr().cast(), levels) }
+            }
+        }
     }
 
     /// The same values as levels in a [`TopTwo`]: the two largest levels
