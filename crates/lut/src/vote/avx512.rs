@@ -902,8 +902,8 @@ fn group_sum<const DIGITS: u32>(
     ))
 }
 
-/// [`rest_sum`] for `LevelExp::digits() == DIGITS`. The groups before and
-/// after the one holding `skip` run without checking for it.
+/// [`rest_sum`] for `LevelExp::digits() == DIGITS`. Only the group
+/// holding `skip` checks its chunks for it.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn rest_sum_with<const DIGITS: u32>(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
@@ -923,18 +923,13 @@ fn rest_sum_with<const DIGITS: u32>(grid: &[i32], skip: usize, shift: i32, exp: 
     } else {
         groups
     };
-    for at in (0..skip_group).step_by(group) {
-        if let Some(t) = group_sum::<DIGITS>(grid, at, None, negligible, &params) {
-            add(t);
-        }
-    }
-    if skip_group < groups
-        && let Some(t) = group_sum::<DIGITS>(grid, skip_group, Some(skip), negligible, &params)
-    {
-        add(t);
-    }
-    for at in (skip_group + group..groups).step_by(group) {
-        if let Some(t) = group_sum::<DIGITS>(grid, at, None, negligible, &params) {
+    for at in (0..groups).step_by(group) {
+        let t = if at == skip_group {
+            group_sum::<DIGITS>(grid, at, Some(skip), negligible, &params)
+        } else {
+            group_sum::<DIGITS>(grid, at, None, negligible, &params)
+        };
+        if let Some(t) = t {
             add(t);
         }
     }
