@@ -15,32 +15,48 @@
 //! level sums. The sums are exact integers, so they do not depend on the
 //! order of the correspondences, and the summary works on exact differences.
 //!
-//! The kernel is compiled three times: for the baseline target, with AVX2,
-//! and with AVX-512 (F, BW, DQ), chosen at run time. The portable loop
-//! (also the AVX2 one, auto-vectorised) is correspondence-outer: slab rows
-//! front to back into a 16-bit grid in L1. The AVX-512 copy has hand-written
-//! loops for the presets: for N = 128, Φ-outer with four grid rows in
-//! registers, each row read with unaligned loads at `D` (a byte blend for
-//! the half that wraps) and widened without shuffles, a single block's sums
-//! written to the levels directly (no 16-bit grid to clear and convert);
-//! for N = 16 the grid lives in eight registers and the slabs are stored
-//! pre-rotated, so a correspondence is four loads and twelve adds or
-//! shifts. Its summary looks the exponentials up in tables held in
-//! registers ([`LevelExp`]), 16 lanes at a time. All copies compute the
-//! same integers and the same IEEE operations in the same order (no fused
-//! multiply-add, no reassociation), so their results are identical bit for
-//! bit.
+//! The kernel is compiled four times: for the baseline target, with AVX2,
+//! with AVX-512 (F, BW, DQ) and with AVX-512 and VBMI, chosen at run time.
+//! The portable loop (also the AVX2 one, auto-vectorised) is
+//! correspondence-outer: slab rows front to back into a 16-bit grid in L1.
+//! The AVX-512 copies have hand-written loops for the presets. For N = 128,
+//! Φ-outer with four grid rows in registers, read from one base per
+//! correspondence (the slabs repeat their first rows after their last, see
+//! `LutTable`) and widened without shuffles; each row is rotated by `D`
+//! with two byte permutes of its two cache lines (VBMI), or, without VBMI,
+//! with unaligned loads and a byte blend for the half that wraps. A single
+//! block's sums are written to the levels directly, and the kernel keeps
+//! what the summary needs from them as it writes them (each lane's two
+//! smallest cost sums, and the smallest after each block of rows), so the
+//! summary has no pass to find the maximum and looks for its first index
+//! from the right block. For N = 16 the grid lives in eight registers and
+//! the slabs are stored pre-rotated, so a correspondence is four loads and
+//! twelve adds or shifts. The summary looks the exponentials up in tables
+//! held in registers ([`LevelExp`]), 16 lanes at a time. All copies compute
+//! the same integers and the same IEEE operations in the same order (no
+//! fused multiply-add, no reassociation), so their results are identical
+//! bit for bit.
+//!
+//! Why the permutes for N = 128: a row read with unaligned loads at `D`
+//! splits cache lines in nearly every load (three per row with the blend);
+//! the permutes cost two more vector operations per row, and the blend
+//! kernel is faster when the slab rows are in L1 (12.3 against 12.7 µs for
+//! the vote of 50 correspondences on one slab), but the rows come from L2
+//! and L3, where the loads that never split a line win (vote alone 15.3–
+//! 15.7 against 18.2 µs with all 128 slabs in use). A layout with each row
+//! followed by a copy of its first 64 bytes (192-byte rows, one unaligned
+//! load and no blend for the half that wraps) was faster still in L1
+//! (9.7 µs) but slower from L2 and L3 (20.6–22.1 µs): the table grows to
+//! 3 MiB, past L2.
 //!
 //! Measured on the development machine (Sapphire-Rapids-class Xeon, one
-//! core, 50 random correspondences, load 0.9–1.1 from another job): LUT16
-//! 0.37–0.40 µs per pair, LUT128 25.0–26.1 µs. Of the latter, the summary
-//! is 3.3–3.8 µs on a random table (2⁷ levels per nat: three lookups per
-//! term, no chunk negligible) and 2.0 µs on the synthetic LUT128 (2⁵
-//! levels per nat, nearly every chunk below the 31-nat flush, so mostly the
-//! passes over the 64 KiB of levels); the vote is the rest, about 2 µs of
-//! it from table rows outside L2 (the same pair repeated is that much
-//! faster) and about 8 µs from rows outside L1 (50 copies of one
-//! correspondence, whose slab stays in L1, take 18 µs).
+//! core, 50 random correspondences, load 1.2–1.7 from another job): LUT16
+//! 0.37–0.38 µs per pair, LUT128 19.1–19.6 µs (21.3–21.5 µs with the blend
+//! kernel; 25.3 µs before the permutes, the fused summary and the row
+//! repeats). Of the latter, the summary is about 2.3 µs on a random table
+//! (2⁷ levels per nat: three lookups per term, no chunk negligible), and
+//! the vote is the rest, about 4 µs above what the same loads alone take
+//! (11 µs).
 
 use dataset::RelativePose;
 
@@ -116,7 +132,8 @@ pub(crate) struct Slabs<'a> {
     /// `costs` with `table::PAD_BEFORE` bytes before and `table::PAD_AFTER`
     /// after.
     pub(crate) padded: &'a [u8],
-    /// `N²`, or `2N²` when each slab holds its rows twice.
+    /// Bytes per slab: `(N + table::REPEATED_ROWS) · N`, or `2N⁴` for the
+    /// pre-rotated small-N slabs (see `LutTable`).
     pub(crate) stride: usize,
 }
 
