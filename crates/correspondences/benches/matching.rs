@@ -1,12 +1,12 @@
 //! Matching cost per pair of unit-normalised 32-d descriptors (the `surf32`
 //! shape), one thread: `match/surf32_500x500` (the size) and
 //! `match/surf32_150x150` (the mean keypoint count of the real images is about
-//! 130) for the fast matcher with its default f32 first pass,
+//! 130) for the fast matcher with its default first pass (int16),
 //! `match/surf32_500x500_naive` for the exact reference, for the ratio;
-//! `…_int8` and `…_int16` with the quantised first passes, and `…_prepared`
-//! of each for [`match_prepared`] on sets packed (and quantised) once
-//! outside the loop (as when one image is matched against many, as the
-//! pipeline does).
+//! `…_f32` and `…_int8` with the other first passes, and `…_prepared` of
+//! each for [`match_prepared`] on sets packed (and quantised) once outside
+//! the loop (as when one image is matched against many, as the pipeline
+//! does).
 //!
 //! The rows are uniform random directions, half of `b` noisy copies of rows
 //! of `a`: nearest neighbours are far better separated than between SURF
@@ -56,12 +56,19 @@ fn floats(bytes: &[u8]) -> Vec<f32> {
         .collect()
 }
 
-/// The first passes with the suffixes of their benchmark ids.
-const PASSES: [(&str, FirstPass); 3] = [
-    ("", FirstPass::F32),
-    ("_int8", FirstPass::Int8),
-    ("_int16", FirstPass::Int16),
-];
+/// The first passes with the suffixes of their benchmark ids: none for the
+/// default one.
+fn passes() -> Vec<(&'static str, FirstPass)> {
+    let default = FirstPass::default();
+    let others = [
+        ("_f32", FirstPass::F32),
+        ("_int8", FirstPass::Int8),
+        ("_int16", FirstPass::Int16),
+    ];
+    std::iter::once(("", default))
+        .chain(others.into_iter().filter(|&(_, p)| p != default))
+        .collect()
+}
 
 /// `match/{name}{suffix}` and `match/{name}{suffix}_prepared` for every
 /// first pass.
@@ -70,7 +77,7 @@ fn bench_passes(
     name: &str,
     (sa, sb): (&DescriptorSet, &DescriptorSet),
 ) {
-    for (suffix, first_pass) in PASSES {
+    for (suffix, first_pass) in passes() {
         let config = MatchConfig {
             first_pass,
             ..MatchConfig::default()
