@@ -1,8 +1,12 @@
 //! The visual vocabulary: cluster centres learnt from training descriptors
 //! (seeded k-means with k-means++ initialisation, or openFABMAP's modified
 //! sequential clustering), and quantisation of an image's descriptors to
-//! the set of words present (blocked nearest-centre search, parallel over
-//! images).
+//! the set of words present (parallel over images). The nearest-centre
+//! search, the cost of both, compares two descriptors with 16 centres at
+//! once, the centres stored transposed in panels of 16 so that one vector
+//! holds one dimension of 16 centres (AVX-512 where the CPU has it), with
+//! exactly the arithmetic of a plain scan with the squared distance it
+//! uses elsewhere (tested bit for bit).
 //!
 //! Descriptors are f32 rows of one dimension, stored row after row in one
 //! slice, as `features::Features::descriptors()` gives them (`surf32`
@@ -120,13 +124,11 @@ impl VocabularyConfig {
 /// Lanes of the distance kernel: independent partial sums the compiler
 /// keeps in SIMD registers (a fixed order, so results are reproducible).
 const LANES: usize = 8;
-/// Descriptors compared with each centre at once.
-const BLOCK: usize = 4;
 /// Descriptors per parallel task when training.
 const TASK_ROWS: usize = 256;
 
 /// Squared Euclidean distance with [`LANES`] partial sums added in a
-/// fixed order; [`nearest_block`] computes exactly the same values.
+/// fixed order; [`nearest_rows`] computes exactly the same values.
 fn dist_sq(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0f32; LANES];
     let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
@@ -144,53 +146,218 @@ fn dist_sq(a: &[f32], b: &[f32]) -> f32 {
     acc.iter().sum()
 }
 
-/// Nearest centre (index, squared distance) of each of [`BLOCK`] rows,
-/// comparing all rows with one centre at a time.
-fn nearest_block(rows: &[f32], dim: usize, centres: &[f32]) -> [(u32, f32); BLOCK] {
-    let mut best = [(0u32, f32::INFINITY); BLOCK];
-    for (c, centre) in centres.chunks_exact(dim).enumerate() {
-        let mut acc = [[0f32; LANES]; BLOCK];
-        let full = dim - dim % LANES;
+/// Centres per panel of the nearest-centre kernel: one 16-lane vector
+/// holds one dimension of 16 centres.
+const PANEL: usize = 16;
+
+/// Rows of descriptors the nearest-centre kernel takes at once.
+const ROWS: usize = 2;
+
+/// Centres transposed in panels of [`PANEL`] (`[panel][dimension][lane]`),
+/// the layout of the nearest-centre kernel; lanes past the last centre hold
+/// +∞, so their distances are +∞ and never the nearest.
+#[derive(Clone, Debug, PartialEq)]
+struct Panels {
+    data: Vec<f32>,
+    dim: usize,
+}
+
+impl Panels {
+    fn new(centres: &[f32], dim: usize) -> Self {
+        let panels = (centres.len() / dim).div_ceil(PANEL);
+        let mut data = vec![f32::INFINITY; panels * dim * PANEL];
+        for (c, centre) in centres.chunks_exact(dim).enumerate() {
+            let (p, lane) = (c / PANEL, c % PANEL);
+            for (k, &x) in centre.iter().enumerate() {
+                data[(p * dim + k) * PANEL + lane] = x;
+            }
+        }
+        Self { data, dim }
+    }
+}
+
+/// Nearest centre (index, squared distance) of each of `R` rows: per panel,
+/// the 16 centres' distances side by side, each one summed exactly as
+/// [`dist_sq`] sums it ([`LANES`] partial sums over the dimensions, in
+/// order, then added left to right; no fused multiply-add), so the values,
+/// and the first minimum in centre order, are those of a plain scan with
+/// `dist_sq`. Written over fixed-size arrays with constant indices for the
+/// compiler to keep in vector registers.
+#[inline(always)]
+fn nearest_rows<const R: usize>(rows: [&[f32]; R], panels: &Panels) -> [(u32, f32); R] {
+    let dim = panels.dim;
+    let full = dim - dim % LANES;
+    let mut best = [[f32::INFINITY; PANEL]; R];
+    let mut best_panel = [[0u32; PANEL]; R];
+    for (p, panel) in panels.data.chunks_exact(dim * PANEL).enumerate() {
+        let mut acc = [[[0f32; PANEL]; LANES]; R];
         for start in (0..full).step_by(LANES) {
-            let cc = &centre[start..start + LANES];
-            for (r, acc_r) in acc.iter_mut().enumerate() {
-                let x = &rows[r * dim + start..r * dim + start + LANES];
-                for l in 0..LANES {
-                    let d = x[l] - cc[l];
-                    acc_r[l] += d * d;
+            for l in 0..LANES {
+                add_dimension(&mut acc, &rows, panel, start + l, l);
+            }
+        }
+        for l in 0..LANES {
+            if l < dim - full {
+                add_dimension(&mut acc, &rows, panel, full + l, l);
+            }
+        }
+        for r in 0..R {
+            let mut sum = acc[r][0];
+            for partial in &acc[r][1..] {
+                for j in 0..PANEL {
+                    sum[j] += partial[j];
+                }
+            }
+            for j in 0..PANEL {
+                if sum[j] < best[r][j] {
+                    best[r][j] = sum[j];
+                    best_panel[r][j] = p as u32;
                 }
             }
         }
-        for (r, acc_r) in acc.iter_mut().enumerate() {
-            for l in 0..dim - full {
-                let d = rows[r * dim + full + l] - centre[full + l];
-                acc_r[l] += d * d;
-            }
-            let d: f32 = acc_r.iter().sum();
-            if d < best[r].1 {
-                best[r] = (c as u32, d);
-            }
-        }
     }
-    best
+    std::array::from_fn(|r| first_minimum(&best[r], &best_panel[r]))
 }
 
-/// Nearest centre of every row of `rows` into `out` (cleared first).
-fn nearest_all(rows: &[f32], dim: usize, centres: &[f32], out: &mut Vec<(u32, f32)>) {
-    out.clear();
-    let mut blocks = rows.chunks_exact(BLOCK * dim);
-    for block in &mut blocks {
-        out.extend_from_slice(&nearest_block(block, dim, centres));
+/// The nearest centre from each lane's first minimum and its panel: the
+/// smallest distance, the lowest centre index among equal ones.
+#[inline(always)]
+fn first_minimum(best: &[f32; PANEL], panel: &[u32; PANEL]) -> (u32, f32) {
+    let mut out = (u32::MAX, f32::INFINITY);
+    for j in 0..PANEL {
+        let index = panel[j] * PANEL as u32 + j as u32;
+        if best[j] < out.1 || (best[j] == out.1 && index < out.0) {
+            out = (index, best[j]);
+        }
     }
-    for row in blocks.remainder().chunks_exact(dim) {
-        let mut best = (0u32, f32::INFINITY);
-        for (c, centre) in centres.chunks_exact(dim).enumerate() {
-            let d = dist_sq(row, centre);
-            if d < best.1 {
-                best = (c as u32, d);
+    out
+}
+
+/// [`nearest_rows`] in AVX-512 registers: the same operations in the same
+/// order, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn nearest_rows_avx512<const R: usize>(rows: [&[f32]; R], panels: &Panels) -> [(u32, f32); R] {
+    use std::arch::x86_64::*;
+    let dim = panels.dim;
+    let mut best = [_mm512_set1_ps(f32::INFINITY); R];
+    let mut best_panel = [_mm512_setzero_si512(); R];
+    for (p, panel) in panels.data.chunks_exact(dim * PANEL).enumerate() {
+        let mut acc = [[_mm512_setzero_ps(); LANES]; R];
+        let step = |acc: &mut [[__m512; LANES]; R], k: usize, l: usize| {
+            let row = &panel[k * PANEL..(k + 1) * PANEL];
+            // SAFETY: `row` holds PANEL = 16 values; unaligned load.
+            let c = unsafe { _mm512_loadu_ps(row.as_ptr()) };
+            for r in 0..R {
+                let d = _mm512_sub_ps(_mm512_set1_ps(rows[r][k]), c);
+                acc[r][l] = _mm512_add_ps(acc[r][l], _mm512_mul_ps(d, d));
+            }
+        };
+        let full = dim - dim % LANES;
+        for start in (0..full).step_by(LANES) {
+            for l in 0..LANES {
+                step(&mut acc, start + l, l);
             }
         }
-        out.push(best);
+        for l in 0..LANES {
+            if full + l < dim {
+                step(&mut acc, full + l, l);
+            }
+        }
+        for r in 0..R {
+            let mut sum = acc[r][0];
+            for &partial in &acc[r][1..] {
+                sum = _mm512_add_ps(sum, partial);
+            }
+            let closer = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(sum, best[r]);
+            best[r] = _mm512_mask_mov_ps(best[r], closer, sum);
+            best_panel[r] =
+                _mm512_mask_mov_epi32(best_panel[r], closer, _mm512_set1_epi32(p as i32));
+        }
+    }
+    std::array::from_fn(|r| {
+        let (mut values, mut panel) = ([0f32; PANEL], [0u32; PANEL]);
+        // SAFETY: 16 values into 16-element arrays; unaligned stores.
+        unsafe {
+            _mm512_storeu_ps(values.as_mut_ptr(), best[r]);
+            _mm512_storeu_si512(panel.as_mut_ptr().cast(), best_panel[r]);
+        }
+        first_minimum(&values, &panel)
+    })
+}
+
+/// Adds the squared differences of dimension `k` of the rows and of the
+/// panel's centres to the partial sums `l`.
+#[inline(always)]
+fn add_dimension<const R: usize>(
+    acc: &mut [[[f32; PANEL]; LANES]; R],
+    rows: &[&[f32]; R],
+    panel: &[f32],
+    k: usize,
+    l: usize,
+) {
+    let c: &[f32; PANEL] = panel[k * PANEL..(k + 1) * PANEL]
+        .try_into()
+        .expect("a panel row holds PANEL values");
+    for r in 0..R {
+        let x = rows[r][k];
+        for j in 0..PANEL {
+            let d = x - c[j];
+            acc[r][l][j] += d * d;
+        }
+    }
+}
+
+/// Nearest centre of every row of `rows` into `out` (cleared first),
+/// [`ROWS`] rows at a time, compiled for the best instruction set at hand
+/// (the same operations, wider registers, the same bits).
+fn nearest_all(rows: &[f32], panels: &Panels, out: &mut Vec<(u32, f32)>) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F, checked just above.
+            return unsafe { nearest_all_avx512(rows, panels, out) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { nearest_all_avx2(rows, panels, out) };
+        }
+    }
+    nearest_all_portable(rows, panels, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn nearest_all_avx512(rows: &[f32], panels: &Panels, out: &mut Vec<(u32, f32)>) {
+    let dim = panels.dim;
+    out.clear();
+    let mut blocks = rows.chunks_exact(ROWS * dim);
+    for block in &mut blocks {
+        let rows: [&[f32]; ROWS] = std::array::from_fn(|r| &block[r * dim..(r + 1) * dim]);
+        out.extend_from_slice(&nearest_rows_avx512(rows, panels));
+    }
+    for row in blocks.remainder().chunks_exact(dim) {
+        out.extend_from_slice(&nearest_rows_avx512([row], panels));
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn nearest_all_avx2(rows: &[f32], panels: &Panels, out: &mut Vec<(u32, f32)>) {
+    nearest_all_portable(rows, panels, out);
+}
+
+#[inline(always)]
+fn nearest_all_portable(rows: &[f32], panels: &Panels, out: &mut Vec<(u32, f32)>) {
+    let dim = panels.dim;
+    out.clear();
+    let mut blocks = rows.chunks_exact(ROWS * dim);
+    for block in &mut blocks {
+        let rows: [&[f32]; ROWS] = std::array::from_fn(|r| &block[r * dim..(r + 1) * dim]);
+        out.extend_from_slice(&nearest_rows(rows, panels));
+    }
+    for row in blocks.remainder().chunks_exact(dim) {
+        out.extend_from_slice(&nearest_rows([row], panels));
     }
 }
 
@@ -199,6 +366,8 @@ fn nearest_all(rows: &[f32], dim: usize, centres: &[f32], out: &mut Vec<(u32, f3
 pub struct Vocabulary {
     dim: usize,
     centres: Vec<f32>,
+    /// The centres in the nearest-centre kernel's layout.
+    panels: Panels,
 }
 
 impl Vocabulary {
@@ -209,7 +378,12 @@ impl Vocabulary {
         if centres.is_empty() {
             return Err(FabmapError::TooFewDescriptors { k: 1, found: 0 });
         }
-        Ok(Self { dim, centres })
+        let panels = Panels::new(&centres, dim);
+        Ok(Self {
+            dim,
+            centres,
+            panels,
+        })
     }
 
     /// Number of words k.
@@ -241,7 +415,7 @@ impl Vocabulary {
     pub fn nearest_words(&self, descriptors: &[f32]) -> Result<Vec<WordId>, FabmapError> {
         check_shape(descriptors, self.dim)?;
         let mut nearest = Vec::with_capacity(descriptors.len() / self.dim);
-        nearest_all(descriptors, self.dim, &self.centres, &mut nearest);
+        nearest_all(descriptors, &self.panels, &mut nearest);
         Ok(nearest.into_iter().map(|(c, _)| WordId(c)).collect())
     }
 
@@ -310,10 +484,11 @@ pub fn train_vocabulary(
 
 /// Nearest centre of every row, in parallel over fixed-size tasks.
 fn assign(descriptors: &[f32], dim: usize, centres: &[f32], out: &mut [(u32, f32)]) {
+    let panels = Panels::new(centres, dim);
     out.par_chunks_mut(TASK_ROWS)
         .zip(descriptors.par_chunks(TASK_ROWS * dim))
         .for_each_init(Vec::new, |scratch, (out, rows)| {
-            nearest_all(rows, dim, centres, scratch);
+            nearest_all(rows, &panels, scratch);
             out.copy_from_slice(scratch);
         });
 }
@@ -480,6 +655,70 @@ mod tests {
         (0..n * dim)
             .map(|_| rng.random_range(-half_width..half_width))
             .collect()
+    }
+
+    /// Every copy of the nearest-centre kernel gives, bit for bit, a plain
+    /// scan with `dist_sq` (the first minimum in centre order): odd and
+    /// even row counts, dimensions around the partial-sum width, centre
+    /// counts around the panel width, duplicated centres (exact ties) and
+    /// rows equal to centres.
+    #[test]
+    fn nearest_kernels_equal_a_plain_scan() {
+        for (case, &(dim, rows, k)) in [
+            (1, 5, 3),
+            (7, 9, 16),
+            (8, 4, 17),
+            (16, 11, 31),
+            (32, 40, 100),
+            (33, 7, 48),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let data = uniform_rows(rows, dim, 1.0, 100 + case as u64);
+            let mut centres = uniform_rows(k, dim, 1.0, 200 + case as u64);
+            // Ties: centre k − 1 repeats centre 0, and row 0 is centre 1.
+            let first = centres[..dim].to_vec();
+            centres[(k - 1) * dim..].copy_from_slice(&first);
+            let mut data = data;
+            data[..dim].copy_from_slice(&centres[dim..2 * dim]);
+            let plain: Vec<(u32, f32)> = data
+                .chunks_exact(dim)
+                .map(|x| {
+                    let mut best = (0u32, f32::INFINITY);
+                    for (c, centre) in centres.chunks_exact(dim).enumerate() {
+                        let d = dist_sq(x, centre);
+                        if d < best.1 {
+                            best = (c as u32, d);
+                        }
+                    }
+                    best
+                })
+                .collect();
+            let panels = Panels::new(&centres, dim);
+            let mut copies: Vec<(&str, Vec<(u32, f32)>)> = Vec::new();
+            let mut out = Vec::new();
+            nearest_all_portable(&data, &panels, &mut out);
+            copies.push(("portable", out.clone()));
+            nearest_all(&data, &panels, &mut out);
+            copies.push(("dispatched", out.clone()));
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: AVX-512F detected just above.
+                unsafe { nearest_all_avx512(&data, &panels, &mut out) };
+                copies.push(("avx512", out.clone()));
+            }
+            for (name, got) in copies {
+                assert_eq!(got.len(), plain.len(), "{name} dim {dim}");
+                for (g, p) in got.iter().zip(&plain) {
+                    assert_eq!(
+                        (g.0, g.1.to_bits()),
+                        (p.0, p.1.to_bits()),
+                        "{name} dim {dim}"
+                    );
+                }
+            }
+        }
     }
 
     /// The reference: every centre tried, distances in f64, first minimum.
