@@ -102,6 +102,25 @@ pub struct LutScratch {
     /// The current block's correspondences as the AVX-512 N = 128 kernel
     /// reads them.
     streams: Vec<Stream>,
+    /// Whether the last vote left its level sums only in `block`, as the
+    /// cost sums they are minus (the AVX-512 N = 128 score of a single
+    /// block, which writes and summarises 16 bits per pose), not in
+    /// `levels`.
+    costs_only: bool,
+}
+
+impl LutScratch {
+    /// The level sums of the last vote, index `Φ · N + Θ`, written out from
+    /// the cost sums if the vote left only those.
+    fn level_sums(&mut self) -> &[i32] {
+        if self.costs_only {
+            self.levels.clear();
+            let levels = self.block.iter().map(|&cost| -i32::from(cost));
+            self.levels.extend(levels);
+            self.costs_only = false;
+        }
+        &self.levels
+    }
 }
 
 /// One correspondence as the AVX-512 N = 128 kernel reads it: the index of
@@ -367,6 +386,7 @@ pub(crate) fn vote_blocks(
     mut add_block: impl FnMut(&[BinnedCorrespondence], &mut [u16], &mut Vec<Stream>),
 ) {
     let cells = n * n;
+    scratch.costs_only = false;
     scratch.levels.clear();
     scratch.block.resize(cells, 0);
     if corr.len() <= BLOCK {
@@ -944,7 +964,7 @@ impl LutTable {
         let mut scratch = LutScratch::default();
         self.score_with(Kernel::detect(), correspondences, &mut scratch)?;
         Ok(scratch
-            .levels
+            .level_sums()
             .iter()
             .map(|&level| self.log_likelihood_of(level, correspondences.len()))
             .collect())
@@ -1059,7 +1079,7 @@ impl LutTable {
 #[cfg(test)]
 impl LutScratch {
     /// The level sums of the last vote.
-    pub(crate) fn levels(&self) -> &[i32] {
-        &self.levels
+    pub(crate) fn levels(&self) -> Vec<i32> {
+        self.clone().level_sums().to_vec()
     }
 }

@@ -4,9 +4,9 @@
 //! portable kernel.
 
 use std::arch::x86_64::{
-    __m512, __m512i, _mm512_add_epi8, _mm512_add_epi16, _mm512_add_epi32, _mm512_add_pd,
-    _mm512_add_ps, _mm512_and_si512, _mm512_castps512_ps256, _mm512_castsi512_si256,
-    _mm512_cmpeq_epi16_mask, _mm512_cmpeq_epi32_mask, _mm512_cmplt_epi32_mask,
+    __m512, __m512i, _mm256_loadu_si256, _mm512_add_epi8, _mm512_add_epi16, _mm512_add_epi32,
+    _mm512_add_pd, _mm512_add_ps, _mm512_and_si512, _mm512_castps512_ps256, _mm512_castsi512_si256,
+    _mm512_cmpeq_epi16_mask, _mm512_cmpeq_epi32_mask, _mm512_cmplt_epu32_mask,
     _mm512_cvtepu16_epi32, _mm512_cvtps_pd, _mm512_extractf32x8_ps, _mm512_extracti64x4_epi64,
     _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_blend_epi8, _mm512_mask_mov_epi32,
     _mm512_maskz_mov_ps, _mm512_max_epi32, _mm512_max_epu16, _mm512_min_epi32, _mm512_min_epu16,
@@ -44,10 +44,10 @@ pub(super) fn score(
     scratch: &mut LutScratch,
     scale: f64,
 ) -> Summary {
-    let top = vote(slabs, corr, scratch, |block, out, streams| {
+    let top = vote(slabs, corr, scratch, true, |block, out, streams| {
         add_block_128_blend(slabs, block, out, streams)
     });
-    summarise_voted(&scratch.levels, top, scale)
+    summarise_voted(scratch, top, scale)
 }
 
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
@@ -58,10 +58,10 @@ pub(super) fn score_vbmi(
     scale: f64,
 ) -> Summary {
     // The closure inherits this function's target features.
-    let top = vote(slabs, corr, scratch, |block, out, streams| {
+    let top = vote(slabs, corr, scratch, true, |block, out, streams| {
         add_block_128_permute(slabs, block, out, streams)
     });
-    summarise_voted(&scratch.levels, top, scale)
+    summarise_voted(scratch, top, scale)
 }
 
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
@@ -71,7 +71,7 @@ pub(super) fn rotation(
     scratch: &mut LutScratch,
     scale: f64,
 ) -> (usize, f64, f64) {
-    vote(slabs, corr, scratch, |block, out, streams| {
+    vote(slabs, corr, scratch, false, |block, out, streams| {
         add_block_128_blend(slabs, block, out, streams)
     });
     summarise_rotation(slabs.n, &scratch.levels, scale)
@@ -84,7 +84,7 @@ pub(super) fn rotation_vbmi(
     scratch: &mut LutScratch,
     scale: f64,
 ) -> (usize, f64, f64) {
-    vote(slabs, corr, scratch, |block, out, streams| {
+    vote(slabs, corr, scratch, false, |block, out, streams| {
         add_block_128_permute(slabs, block, out, streams)
     });
     summarise_rotation(slabs.n, &scratch.levels, scale)
@@ -92,22 +92,30 @@ pub(super) fn rotation_vbmi(
 
 /// The vote, with `block_128` adding a block of correspondences for
 /// N = 128 (the two rotations below); for a single such block, what it
-/// gathered for the summary as it wrote the levels.
+/// gathered for the summary as it wrote the sums, which with `costs` are
+/// only the 16-bit cost sums (see `LutScratch::costs_only`).
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn vote(
     slabs: &Slabs<'_>,
     corr: &[BinnedCorrespondence],
     scratch: &mut LutScratch,
+    costs: bool,
     mut block_128: impl FnMut(&[BinnedCorrespondence], BlockSums<'_>, &mut Vec<Stream>) -> VoteTop,
 ) -> Option<VoteTop> {
     let n = slabs.n;
     if n == 128 && corr.len() <= BLOCK {
-        // One block: its sums go straight into the levels, without a 16-bit
-        // grid to clear, fill and convert. Every level is overwritten, so
-        // levels left from the last vote need no clearing.
-        scratch.levels.resize(n * n, 0);
-        let out = BlockSums::Levels(&mut scratch.levels);
+        // One block: its sums go straight into the levels or the cost sums,
+        // without a 16-bit grid to clear, fill and convert. Every cell is
+        // overwritten, so cells left from the last vote need no clearing.
+        scratch.costs_only = costs;
+        let out = if costs {
+            scratch.block.resize(n * n, 0);
+            BlockSums::Costs(&mut scratch.block)
+        } else {
+            scratch.levels.resize(n * n, 0);
+            BlockSums::Levels(&mut scratch.levels)
+        };
         return Some(block_128(corr, out, &mut scratch.streams));
     }
     // The closure inherits this function's target features.
@@ -128,6 +136,8 @@ enum BlockSums<'a> {
     /// Written, negated and widened, over the N² level sums: the only
     /// block.
     Levels(&'a mut [i32]),
+    /// Written over the N² 16-bit cost sums: the only block.
+    Costs(&'a mut [u16]),
 }
 
 /// A 64-byte vector from `bytes[at..at + 64]`.
@@ -339,8 +349,16 @@ fn add_block_128(
             BlockSums::Levels(levels) => {
                 for (row, sums) in levels[cells].chunks_exact_mut(N).zip(&sums) {
                     let (low, high) = row.split_at_mut(64);
-                    top.put_half::<0>(low, sums[0], sums[1], pairs);
-                    top.put_half::<1>(high, sums[2], sums[3], pairs);
+                    store_levels(low, top.half::<0>(sums[0], sums[1], pairs));
+                    store_levels(high, top.half::<1>(sums[2], sums[3], pairs));
+                }
+                running[phi0 / PHI_ROWS] = top.smallest();
+            }
+            BlockSums::Costs(costs) => {
+                for (row, sums) in costs[cells].chunks_exact_mut(N).zip(&sums) {
+                    let (low, high) = row.split_at_mut(64);
+                    store_costs(low, top.half::<0>(sums[0], sums[1], pairs));
+                    store_costs(high, top.half::<1>(sums[2], sums[3], pairs));
                 }
                 running[phi0 / PHI_ROWS] = top.smallest();
             }
@@ -348,6 +366,35 @@ fn add_block_128(
     }
     top.running = running;
     top
+}
+
+/// Writes 64 levels, minus the cost sums `sums` (32 per vector), into
+/// `cells`.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+fn store_levels(cells: &mut [i32], sums: [__m512i; 2]) {
+    let zero = _mm512_setzero_si512();
+    for (cells, sums) in cells.chunks_exact_mut(32).zip(sums) {
+        let halves = [
+            _mm512_castsi512_si256(sums),
+            _mm512_extracti64x4_epi64::<1>(sums),
+        ];
+        for (cells, half) in cells.chunks_exact_mut(16).zip(halves) {
+            let levels = _mm512_sub_epi32(zero, _mm512_cvtepu16_epi32(half));
+            // SAFETY: `cells` holds 16 writable i32; unaligned store.
+            unsafe { _mm512_storeu_si512(cells.as_mut_ptr().cast(), levels) }
+        }
+    }
+}
+
+/// Writes 64 cost sums `sums` (32 per vector) into `cells`.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+fn store_costs(cells: &mut [u16], sums: [__m512i; 2]) {
+    for (cells, sums) in cells.chunks_exact_mut(32).zip(sums) {
+        // SAFETY: `cells` holds 32 writable u16; unaligned store.
+        unsafe { _mm512_storeu_si512(cells.as_mut_ptr().cast(), sums) }
+    }
 }
 
 /// Blocks of [`PHI_ROWS`] grid rows for N = 128.
@@ -396,35 +443,22 @@ impl VoteTop {
         _mm512_min_epu16(_mm512_min_epu16(f[0], f[1]), _mm512_min_epu16(f[2], f[3]))
     }
 
-    /// Writes the 64 levels of half `H` of a grid row into `cells` from its
-    /// `Σ w` and `Σ odd` (see [`add_block_128`]) and takes its cost sums
-    /// into pairs `2H` and `2H + 1`; `pairs` are the permutes that put the
-    /// even and odd entries back in Θ order.
+    /// The 64 cost sums of half `H` of a grid row from its `Σ w` and
+    /// `Σ odd` (see [`add_block_128`]), taken into pairs `2H` and `2H + 1`,
+    /// in Θ order: `pairs` are the permutes that interleave the even and
+    /// odd entries again.
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-    fn put_half<const H: usize>(
+    fn half<const H: usize>(
         &mut self,
-        cells: &mut [i32],
         all: __m512i,
         odd: __m512i,
         pairs: [__m512i; 2],
-    ) {
+    ) -> [__m512i; 2] {
         let even = _mm512_sub_epi16(all, _mm512_slli_epi16::<8>(odd));
         self.take(2 * H, even);
         self.take(2 * H + 1, odd);
-        let zero = _mm512_setzero_si512();
-        for (cells, pairs) in cells.chunks_exact_mut(32).zip(pairs) {
-            let sums = _mm512_permutex2var_epi16(even, pairs, odd);
-            let halves = [
-                _mm512_castsi512_si256(sums),
-                _mm512_extracti64x4_epi64::<1>(sums),
-            ];
-            for (cells, half) in cells.chunks_exact_mut(16).zip(halves) {
-                let levels = _mm512_sub_epi32(zero, _mm512_cvtepu16_epi32(half));
-                // SAFETY: `cells` holds 16 writable i32; unaligned store.
-                unsafe { _mm512_storeu_si512(cells.as_mut_ptr().cast(), levels) }
-            }
-        }
+        pairs.map(|pairs| _mm512_permutex2var_epi16(even, pairs, odd))
     }
 
     /// The same values as levels in a [`TopTwo`]: the two largest levels
@@ -650,21 +684,45 @@ fn summarise(grid: &[i32], scale: f64) -> Summary {
     summarise_top(grid, &top, |_| 0, scale)
 }
 
-/// [`summarise`] of levels from [`vote`]: with what the N = 128 kernel
-/// gathered as it wrote them (every level, and no tail: N² is a multiple
-/// of 16), without a pass to find the top two, and looking for the first
-/// maximum from the first block that holds it.
+/// [`summarise`] of the last [`vote`]'s sums: for the N = 128 kernel's
+/// single block with what it gathered as it wrote the 16-bit cost sums
+/// (every sum, and no tail: N² is a multiple of 16), without a pass to find
+/// the top two, looking for the first maximum from the first block of rows
+/// that holds it, and reading 16 bits per pose.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn summarise_voted(grid: &[i32], top: Option<VoteTop>, scale: f64) -> Summary {
-    match top {
-        Some(top) => {
-            debug_assert_eq!(grid.len(), BLOCKS_128 * PHI_ROWS * 128, "no tail");
-            let block = |max: i32| top.first_block_with(max) * PHI_ROWS * 128;
-            summarise_top(grid, &top.levels(), block, scale)
+fn summarise_voted(scratch: &LutScratch, top: Option<VoteTop>, scale: f64) -> Summary {
+    let Some(top) = top else {
+        return summarise(&scratch.levels, scale);
+    };
+    let costs = &scratch.block[..];
+    debug_assert!(scratch.costs_only, "the vote left the cost sums");
+    debug_assert_eq!(costs.len(), BLOCKS_128 * PHI_ROWS * 128, "no tail");
+    let (max, next) = top_values(&top.levels(), &[]);
+    let from = top.first_block_with(max) * PHI_ROWS * 128;
+    // The largest level is minus a sum of at most 257 costs.
+    let cost = u16::try_from(-i64::from(max)).expect("a sum of one block");
+    let argmax = first_cost_index(costs, from, cost);
+    finish_summary(argmax, max, next, scale, |exp| {
+        rest_sum(&Costs(costs), argmax, next, exp)
+    })
+}
+
+/// The first index of `cost` in `costs` (whose length is a multiple of
+/// 32), which holds it and not before `from` (a multiple of 32).
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+fn first_cost_index(costs: &[u16], from: usize, cost: u16) -> usize {
+    let target = _mm512_set1_epi16(cost as i16);
+    for (k, chunk) in costs[from..].chunks_exact(32).enumerate() {
+        // SAFETY: `chunk` holds 32 readable u16; unaligned load.
+        let v = unsafe { _mm512_loadu_si512(chunk.as_ptr().cast()) };
+        let hits = _mm512_cmpeq_epi16_mask(v, target);
+        if hits != 0 {
+            return from + 32 * k + hits.trailing_zeros() as usize;
         }
-        None => summarise(grid, scale),
     }
+    unreachable!("the sums hold their minimum")
 }
 
 /// [`summarise`] once every value of the body (all but the last
@@ -678,6 +736,18 @@ fn summarise_top(
     scale: f64,
 ) -> Summary {
     let body = grid.len() - grid.len() % SUM_LANES;
+    let (max, next) = top_values(top, &grid[body..]);
+    let argmax = first_index_of(grid, scan_from(max), body, max);
+    finish_summary(argmax, max, next, scale, |exp| {
+        rest_sum(&Levels(grid), argmax, next, exp)
+    })
+}
+
+/// The largest value and the second largest with multiplicity of the
+/// values in `top` and `tail`.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+fn top_values(top: &TopTwo, tail: &[i32]) -> (i32, i32) {
     let (first, second) = top.merged();
     // The two largest values with multiplicity: over the lanes' largest,
     // then the larger of the lanes' second largest and the largest lane
@@ -702,13 +772,10 @@ fn summarise_top(
     );
     take(lane_max);
     take(_mm512_reduce_max_epi32(others).max(_mm512_reduce_max_epi32(second)));
-    for &v in &grid[body..] {
+    for &v in tail {
         take(v);
     }
-    let argmax = first_index_of(grid, scan_from(max), body, max);
-    finish_summary(argmax, max, next, scale, |exp| {
-        rest_sum(grid, argmax, next, exp)
-    })
+    (max, next)
 }
 
 /// The first index of `value` in `grid`, which holds it and not before
@@ -824,17 +891,78 @@ const LANE_INDICES: [u8; 64] = {
     bytes
 };
 
-/// `LevelExp::term` on 16 lanes for `LevelExp::digits() == DIGITS`, the
-/// same integers and the same products in the same order, so each lane is
-/// bit-identical to it.
+/// Level sums as [`rest_sum`] reads them: 32-bit levels or the 16-bit
+/// cost sums they are minus. The methods are called only from functions
+/// with AVX-512 F and BW enabled.
+trait Grid {
+    /// Values.
+    fn len(&self) -> usize;
+    /// `shift − level` of the 16 levels from `at`, wrapping (negative only
+    /// above `shift`, at the skipped maximum).
+    fn differences(&self, at: usize, shift: __m512i) -> __m512i;
+    /// Level `i`.
+    fn level(&self, i: usize) -> i32;
+}
+
+/// 32-bit levels.
+struct Levels<'a>(&'a [i32]);
+
+/// 16-bit cost sums, each minus a level.
+struct Costs<'a>(&'a [u16]);
+
+impl Grid for Levels<'_> {
+    #[inline(always)]
+    fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    #[inline(always)]
+    fn differences(&self, at: usize, shift: __m512i) -> __m512i {
+        let levels = load_i32(self.0, at);
+        // SAFETY: AVX-512F is enabled in every caller (see `Grid`).
+        unsafe { _mm512_sub_epi32(shift, levels) }
+    }
+
+    #[inline(always)]
+    fn level(&self, i: usize) -> i32 {
+        self.0[i]
+    }
+}
+
+impl Grid for Costs<'_> {
+    #[inline(always)]
+    fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    #[inline(always)]
+    fn differences(&self, at: usize, shift: __m512i) -> __m512i {
+        let chunk = &self.0[at..at + 16];
+        // SAFETY: `chunk` holds 16 readable u16 (32 bytes, an unaligned
+        // load); AVX-512F is enabled in every caller (see `Grid`).
+        unsafe {
+            let costs = _mm512_cvtepu16_epi32(_mm256_loadu_si256(chunk.as_ptr().cast()));
+            _mm512_add_epi32(shift, costs)
+        }
+    }
+
+    #[inline(always)]
+    fn level(&self, i: usize) -> i32 {
+        -i32::from(self.0[i])
+    }
+}
+
+/// `LevelExp::term` on 16 lanes for `LevelExp::digits() == DIGITS` from
+/// the differences `shift − v`, the same integers and the same products in
+/// the same order, so each lane is bit-identical to it.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn terms16<const DIGITS: u32>(v: __m512i, t: &TermParams) -> __m512 {
+fn terms16<const DIGITS: u32>(differences: __m512i, t: &TermParams) -> __m512 {
     let look =
         |table: &[__m512; 2], index: __m512i| _mm512_permutex2var_ps(table[0], index, table[1]);
     // Unsigned: a negative difference (only at the skipped maximum) is
     // capped like a large one.
-    let d = _mm512_min_epu32(_mm512_sub_epi32(t.shift, v), t.zero_from);
+    let d = _mm512_min_epu32(differences, t.zero_from);
     let digit = |k: usize| _mm512_srlv_epi32(d, t.counts[k]);
     match DIGITS {
         2 => {
@@ -861,7 +989,7 @@ fn terms16<const DIGITS: u32>(v: __m512i, t: &TermParams) -> __m512 {
 /// all exact zeros is skipped (skipping zeros changes nothing).
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn rest_sum(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
+fn rest_sum(grid: &impl Grid, skip: usize, shift: i32, exp: LevelExp) -> f64 {
     match exp.digits() {
         2 => rest_sum_with::<2>(grid, skip, shift, exp),
         3 => rest_sum_with::<3>(grid, skip, shift, exp),
@@ -871,23 +999,25 @@ fn rest_sum(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
 
 /// The f32 sum `(t₀ + t₁) + (t₂ + t₃)` of the terms of the group of
 /// [`SUM_GROUP`] chunks at `at` (without index `skip`, if given), or
-/// `None` if every value is below `negligible` (all terms exact zeros).
+/// `None` if every difference is at least the cap (every term an exact
+/// zero, or the skipped one; leaving out zeros changes no bit of a sum of
+/// non-negative terms).
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn group_sum<const DIGITS: u32>(
-    grid: &[i32],
+    grid: &impl Grid,
     at: usize,
     skip: Option<usize>,
-    negligible: __m512i,
     params: &TermParams,
 ) -> Option<__m512> {
-    let v: [__m512i; SUM_GROUP] = std::array::from_fn(|j| load_i32(grid, at + j * SUM_LANES));
-    let top = _mm512_max_epi32(_mm512_max_epi32(v[0], v[1]), _mm512_max_epi32(v[2], v[3]));
-    if _mm512_cmplt_epi32_mask(top, negligible) == u16::MAX {
+    let d: [__m512i; SUM_GROUP] =
+        std::array::from_fn(|j| grid.differences(at + j * SUM_LANES, params.shift));
+    let least = _mm512_min_epu32(_mm512_min_epu32(d[0], d[1]), _mm512_min_epu32(d[2], d[3]));
+    if _mm512_cmplt_epu32_mask(least, params.zero_from) == 0 {
         return None;
     }
     let t: [__m512; SUM_GROUP] = std::array::from_fn(|j| {
-        let terms = terms16::<DIGITS>(v[j], params);
+        let terms = terms16::<DIGITS>(d[j], params);
         let from = at + j * SUM_LANES;
         match skip {
             Some(skip) if (from..from + SUM_LANES).contains(&skip) => {
@@ -906,9 +1036,13 @@ fn group_sum<const DIGITS: u32>(
 /// holding `skip` checks its chunks for it.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn rest_sum_with<const DIGITS: u32>(grid: &[i32], skip: usize, shift: i32, exp: LevelExp) -> f64 {
+fn rest_sum_with<const DIGITS: u32>(
+    grid: &impl Grid,
+    skip: usize,
+    shift: i32,
+    exp: LevelExp,
+) -> f64 {
     let body = grid.len() - grid.len() % SUM_LANES;
-    let negligible = _mm512_set1_epi32(exp.negligible_below(shift));
     let params = TermParams::new(exp, shift);
     let (mut low, mut high) = (_mm512_setzero_pd(), _mm512_setzero_pd());
     let mut add = |terms: __m512| {
@@ -925,16 +1059,16 @@ fn rest_sum_with<const DIGITS: u32>(grid: &[i32], skip: usize, shift: i32, exp: 
     };
     for at in (0..groups).step_by(group) {
         let t = if at == skip_group {
-            group_sum::<DIGITS>(grid, at, Some(skip), negligible, &params)
+            group_sum::<DIGITS>(grid, at, Some(skip), &params)
         } else {
-            group_sum::<DIGITS>(grid, at, None, negligible, &params)
+            group_sum::<DIGITS>(grid, at, None, &params)
         };
         if let Some(t) = t {
             add(t);
         }
     }
     for at in (groups..body).step_by(SUM_LANES) {
-        let t = terms16::<DIGITS>(load_i32(grid, at), &params);
+        let t = terms16::<DIGITS>(grid.differences(at, params.shift), &params);
         add(if (at..at + SUM_LANES).contains(&skip) {
             _mm512_maskz_mov_ps(!(1u16 << (skip - at)), t)
         } else {
@@ -948,9 +1082,9 @@ fn rest_sum_with<const DIGITS: u32>(grid: &[i32], skip: usize, shift: i32, exp: 
         _mm512_storeu_pd(lanes.as_mut_ptr().add(8), high);
     }
     let mut total = fold_lanes(&lanes);
-    for (i, &v) in grid.iter().enumerate().skip(body) {
+    for i in body..grid.len() {
         if i != skip {
-            total += f64::from(exp.term(v, shift));
+            total += f64::from(exp.term(grid.level(i), shift));
         }
     }
     total
@@ -965,7 +1099,8 @@ mod tests {
     /// `terms16` on the 16 values from `v`.
     #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
     fn terms_of(v: &[i32; 16], shift: i32, exp: LevelExp) -> [f32; 16] {
-        let (v, params) = (load_i32(v, 0), TermParams::new(exp, shift));
+        let params = TermParams::new(exp, shift);
+        let v = _mm512_sub_epi32(params.shift, load_i32(v, 0));
         let t = match exp.digits() {
             2 => terms16::<2>(v, &params),
             3 => terms16::<3>(v, &params),
