@@ -25,11 +25,13 @@
 //! `LutTable`) and widened without shuffles; each row is rotated by `D`
 //! with two byte permutes of its two cache lines (VBMI), or, without VBMI,
 //! with unaligned loads and a byte blend for the half that wraps. A single
-//! block's sums are written to the levels directly, and the kernel keeps
-//! what the summary needs from them as it writes them (each lane's two
-//! smallest cost sums, and the smallest after each block of rows), so the
-//! summary has no pass to find the maximum and looks for its first index
-//! from the right block. For N = 16 the grid lives in eight registers and
+//! block's sums are written out directly (for the best-bin score as the
+//! 16-bit cost sums, 32 KiB, which the summary reads as they are; the
+//! 32-bit levels are written out only when asked for), and the kernel
+//! keeps what the summary needs from them as it writes them (each lane's
+//! two smallest cost sums, and the smallest after each block of rows), so
+//! the summary has no pass to find the maximum and looks for its first
+//! index from the right block. For N = 16 the grid lives in eight registers and
 //! the slabs are stored pre-rotated, so a correspondence is four loads and
 //! twelve adds or shifts. The summary looks the exponentials up in tables
 //! held in registers ([`LevelExp`]), 16 lanes at a time. All copies compute
@@ -50,13 +52,13 @@
 //! 3 MiB, past L2.
 //!
 //! Measured on the development machine (Sapphire-Rapids-class Xeon, one
-//! core, 50 random correspondences, load 1.2–1.7 from another job): LUT16
-//! 0.37–0.38 µs per pair, LUT128 19.1–19.6 µs (21.3–21.5 µs with the blend
-//! kernel; 25.3 µs before the permutes, the fused summary and the row
-//! repeats). Of the latter, the summary is about 2.3 µs on a random table
-//! (2⁷ levels per nat: three lookups per term, no chunk negligible), and
-//! the vote is the rest, about 4 µs above what the same loads alone take
-//! (11 µs).
+//! core, 50 random correspondences, load 1.6–2.5 from another job): LUT16
+//! 0.37–0.38 µs per pair, LUT128 19.0–19.4 µs (20.8–21.8 µs with the blend
+//! kernel; 24.9–26.2 µs before the permutes, the fused summary, the 16-bit
+//! output and the row repeats). Of the latter, the summary is about 2.7 µs
+//! on a random table (2⁷ levels per nat: three lookups per term, no chunk
+//! negligible), and the vote is the rest, about 16 µs, of which the loads
+//! alone take about 11 µs.
 
 use dataset::RelativePose;
 
