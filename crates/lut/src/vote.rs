@@ -42,14 +42,16 @@
 //! Why the permutes for N = 128: a row read with unaligned loads at `D`
 //! splits cache lines in nearly every load (three per row with the blend);
 //! the permutes cost two more vector operations per row, and the blend
-//! kernel is faster when the slab rows are in L1 (12.3 against 12.7 µs for
-//! the vote of 50 correspondences on one slab), but the rows come from L2
-//! and L3, where the loads that never split a line win (vote alone 15.3–
-//! 15.7 against 18.2 µs with all 128 slabs in use). A layout with each row
-//! followed by a copy of its first 64 bytes (192-byte rows, one unaligned
-//! load and no blend for the half that wraps) was faster still in L1
-//! (9.7 µs) but slower from L2 and L3 (20.6–22.1 µs): the table grows to
-//! 3 MiB, past L2.
+//! kernel is faster when the slab rows are in L1, but the rows come from
+//! L2 and L3, where the loads that never split a line win. In a stand-alone
+//! copy of the two loops (vote into a 16-bit grid only, 64 pairs of 50
+//! random correspondences as in the benchmark): 12.3 µs for the blend
+//! against 12.7 µs for the permutes with every correspondence on one slab,
+//! 18.2 against 15.3–15.7 µs with all 128 slabs in use, when the loads
+//! alone take 11 µs. A layout with each row followed by a copy of its first
+//! 64 bytes (192-byte rows, one unaligned load and no blend for the half
+//! that wraps) was faster still on one slab (9.7 µs) but slower with all
+//! slabs (20.6–22.1 µs): the table grows to 3 MiB, past L2.
 //!
 //! Measured on the development machine (Sapphire-Rapids-class Xeon, one
 //! core, 50 random correspondences, load 1.6–2.5 from another job): LUT16
