@@ -481,20 +481,15 @@ impl VoteTop {
         top
     }
 
-    /// The first block holding a level `max`, the largest level, or the
-    /// first block if none does (then the summary scans all).
+    /// The first block holding the cost sum `least`, the smallest taken.
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-    fn first_block_with(&self, max: i32) -> usize {
-        // The largest level is minus a sum of at most 257 costs.
-        let Ok(sum) = u16::try_from(-i64::from(max)) else {
-            return 0;
-        };
-        let sum = _mm512_set1_epi16(sum as i16);
+    fn first_block_with(&self, least: u16) -> usize {
+        let least = _mm512_set1_epi16(least as i16);
         self.running
             .iter()
-            .position(|&r| _mm512_cmpeq_epi16_mask(r, sum) != 0)
-            .unwrap_or(0)
+            .position(|&r| _mm512_cmpeq_epi16_mask(r, least) != 0)
+            .expect("the running minimum reaches the smallest sum")
     }
 }
 
@@ -699,10 +694,10 @@ fn summarise_voted(scratch: &LutScratch, top: Option<VoteTop>, scale: f64) -> Su
     debug_assert!(scratch.costs_only, "the vote left the cost sums");
     debug_assert_eq!(costs.len(), BLOCKS_128 * PHI_ROWS * 128, "no tail");
     let (max, next) = top_values(&top.levels(), &[]);
-    let from = top.first_block_with(max) * PHI_ROWS * 128;
-    // The largest level is minus a sum of at most 257 costs.
-    let cost = u16::try_from(-i64::from(max)).expect("a sum of one block");
-    let argmax = first_cost_index(costs, from, cost);
+    // The largest level is minus the smallest of the sums.
+    let least = u16::try_from(-i64::from(max)).expect("a level of one block");
+    let from = top.first_block_with(least) * PHI_ROWS * 128;
+    let argmax = first_cost_index(costs, from, least);
     finish_summary(argmax, max, next, scale, |exp| {
         rest_sum(&Costs(costs), argmax, next, exp)
     })
@@ -714,15 +709,16 @@ fn summarise_voted(scratch: &LutScratch, top: Option<VoteTop>, scale: f64) -> Su
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn first_cost_index(costs: &[u16], from: usize, cost: u16) -> usize {
     let target = _mm512_set1_epi16(cost as i16);
-    for (k, chunk) in costs[from..].chunks_exact(32).enumerate() {
-        // SAFETY: `chunk` holds 32 readable u16; unaligned load.
-        let v = unsafe { _mm512_loadu_si512(chunk.as_ptr().cast()) };
-        let hits = _mm512_cmpeq_epi16_mask(v, target);
-        if hits != 0 {
-            return from + 32 * k + hits.trailing_zeros() as usize;
-        }
-    }
-    unreachable!("the sums hold their minimum")
+    let hit = costs[from..]
+        .chunks_exact(32)
+        .enumerate()
+        .find_map(|(k, chunk)| {
+            // SAFETY: `chunk` holds 32 readable u16; unaligned load.
+            let v = unsafe { _mm512_loadu_si512(chunk.as_ptr().cast()) };
+            let hits = _mm512_cmpeq_epi16_mask(v, target);
+            (hits != 0).then(|| 32 * k + hits.trailing_zeros() as usize)
+        });
+    from + hit.expect("the sums hold their minimum from `from` on")
 }
 
 /// [`summarise`] once every value of the body (all but the last
