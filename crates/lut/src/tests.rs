@@ -229,8 +229,8 @@ fn all_kernels_agree_bit_for_bit() {
     for n_bins in [12, 16, 20, 64, 128] {
         let table = random_table(n_bins, 100 + u64::from(n_bins));
         let mut rng = Pcg64::seed_from_u64(4);
-        // 600 correspondences span three 16-bit blocks.
-        for count in [0, 3, 50, 200, 600] {
+        // 257 fill one 16-bit block, 600 span three.
+        for count in [0, 3, 50, 200, 257, 600] {
             let correspondences = random_correspondences(&mut rng, n_bins, count);
             let results: Vec<_> = kernels
                 .iter()
