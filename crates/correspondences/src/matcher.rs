@@ -123,7 +123,7 @@ pub enum FirstPass {
     /// bound about 5e-4 on unit rows, so few re-checks even on SURF
     /// descriptors; columns that need one are scanned again in int16
     /// first. The default: about 1.4 times faster than `f32` on random
-    /// 500 × 500 rows and 1.2 times on the rendered pair.
+    /// 500 × 500 rows and 1.1 to 1.2 times on the rendered pair.
     #[default]
     Int16,
 }
