@@ -329,16 +329,14 @@ fn nearest_all(rows: &[f32], panels: &Panels, out: &mut Vec<(u32, f32)>) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn nearest_all_avx512(rows: &[f32], panels: &Panels, out: &mut Vec<(u32, f32)>) {
-    let dim = panels.dim;
-    out.clear();
-    let mut blocks = rows.chunks_exact(ROWS * dim);
-    for block in &mut blocks {
-        let rows: [&[f32]; ROWS] = std::array::from_fn(|r| &block[r * dim..(r + 1) * dim]);
-        out.extend_from_slice(&nearest_rows_avx512(rows, panels));
-    }
-    for row in blocks.remainder().chunks_exact(dim) {
-        out.extend_from_slice(&nearest_rows_avx512([row], panels));
-    }
+    // The closures inherit this function's target features.
+    in_row_blocks(
+        rows,
+        panels.dim,
+        out,
+        |block| nearest_rows_avx512(block, panels),
+        |row| nearest_rows_avx512(row, panels),
+    );
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -349,15 +347,34 @@ fn nearest_all_avx2(rows: &[f32], panels: &Panels, out: &mut Vec<(u32, f32)>) {
 
 #[inline(always)]
 fn nearest_all_portable(rows: &[f32], panels: &Panels, out: &mut Vec<(u32, f32)>) {
-    let dim = panels.dim;
+    in_row_blocks(
+        rows,
+        panels.dim,
+        out,
+        |block| nearest_rows(block, panels),
+        |row| nearest_rows(row, panels),
+    );
+}
+
+/// The nearest centres of `rows` (`dim` values each) into `out` (cleared
+/// first): `block` on [`ROWS`] rows at a time, `single` on the rest.
+#[inline(always)]
+fn in_row_blocks(
+    rows: &[f32],
+    dim: usize,
+    out: &mut Vec<(u32, f32)>,
+    block: impl Fn([&[f32]; ROWS]) -> [(u32, f32); ROWS],
+    single: impl Fn([&[f32]; 1]) -> [(u32, f32); 1],
+) {
     out.clear();
     let mut blocks = rows.chunks_exact(ROWS * dim);
-    for block in &mut blocks {
-        let rows: [&[f32]; ROWS] = std::array::from_fn(|r| &block[r * dim..(r + 1) * dim]);
-        out.extend_from_slice(&nearest_rows(rows, panels));
+    for chunk in &mut blocks {
+        out.extend_from_slice(&block(std::array::from_fn(|r| {
+            &chunk[r * dim..(r + 1) * dim]
+        })));
     }
     for row in blocks.remainder().chunks_exact(dim) {
-        out.extend_from_slice(&nearest_rows([row], panels));
+        out.extend_from_slice(&single([row]));
     }
 }
 
