@@ -1,6 +1,8 @@
 //! Criterion benchmarks of the LUT measure (issue 6): the per-pair vote with
-//! 50 correspondences for LUT16 and LUT128, and training per million
-//! correspondences. One core: the vote is single-threaded.
+//! 50 correspondences for LUT16 and LUT128 (`lut/vote_…`: the best-bin score
+//! of Eq. 4.5; `lut/rotation_…`: the best-rotation posterior of the `-rot`
+//! measures), and training per million correspondences. One core: the vote
+//! is single-threaded.
 
 use std::f64::consts::PI;
 use std::hint::black_box;
@@ -55,6 +57,13 @@ fn vote(c: &mut Criterion) {
             b.iter(|| {
                 next = (next + 1) % pairs.len();
                 black_box(table.score_into(black_box(&pairs[next]), &mut grid))
+            })
+        });
+        let id = id.replace("vote", "rotation");
+        c.bench_function(&id, |b| {
+            b.iter(|| {
+                next = (next + 1) % pairs.len();
+                black_box(table.score_rotation_into(black_box(&pairs[next]), &mut grid))
             })
         });
     }

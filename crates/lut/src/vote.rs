@@ -487,6 +487,15 @@ pub struct LutRotationScore {
 /// then the best Θ (the first maximum) and its posterior share.
 #[inline(always)]
 pub(crate) fn summarise_rotation(n: usize, grid: &[i32], scale: f64) -> (usize, f64, f64) {
+    let (column_max, sums) = rotation_column_sums(n, grid, scale);
+    rotation_from_column_sums(&column_max, &sums, scale)
+}
+
+/// Per Θ column of a level grid: its maximum `m_Θ` and `Σ_Φ exp((logL[Φ,
+/// Θ] − m_Θ) / scale)`, each term [`exp_non_positive`] in f32, added in f64
+/// in row order (every kernel copy adds in this order).
+#[inline(always)]
+pub(crate) fn rotation_column_sums(n: usize, grid: &[i32], scale: f64) -> (Vec<i32>, Vec<f64>) {
     let mut column_max = vec![i32::MIN; n];
     for row in grid.chunks_exact(n) {
         for (m, &v) in column_max.iter_mut().zip(row) {
@@ -501,9 +510,20 @@ pub(crate) fn summarise_rotation(n: usize, grid: &[i32], scale: f64) -> (usize, 
             *s += f64::from(exp_non_positive(difference * per_level));
         }
     }
+    (column_max, sums)
+}
+
+/// The best Θ (the first maximum of the log-marginals `m_Θ / scale +
+/// ln sums_Θ`), its posterior share and log-odds.
+pub(crate) fn rotation_from_column_sums(
+    column_max: &[i32],
+    sums: &[f64],
+    scale: f64,
+) -> (usize, f64, f64) {
+    let n = column_max.len();
     let marginals: Vec<f64> = column_max
         .iter()
-        .zip(&sums)
+        .zip(sums)
         .map(|(&m, &s)| f64::from(m) / scale + s.ln())
         .collect();
     let best = (0..n)

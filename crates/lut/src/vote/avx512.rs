@@ -20,8 +20,11 @@ use std::arch::x86_64::{
 
 use super::{
     BLOCK, LevelExp, LutScratch, SUM_GROUP, SUM_LANES, Slabs, Stream, Summary, add_block_generic,
-    exp_tables, finish_summary, fold_lanes, shifts, summarise_rotation, vote_blocks,
+    exp_tables, finish_summary, fold_lanes, rotation_from_column_sums, shifts, summarise_rotation,
+    vote_blocks,
 };
+#[cfg(doc)]
+use super::{exp_non_positive, rotation_column_sums};
 use crate::BinnedCorrespondence;
 use crate::table::{PAD_BEFORE, REPEATED_ROWS};
 
@@ -74,7 +77,7 @@ pub(super) fn rotation(
     vote(slabs, corr, scratch, false, |block, out, streams| {
         add_block_128_blend(slabs, block, out, streams)
     });
-    summarise_rotation(slabs.n, &scratch.levels, scale)
+    summarise_rotation_avx512(slabs.n, &scratch.levels, scale)
 }
 
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
@@ -87,7 +90,93 @@ pub(super) fn rotation_vbmi(
     vote(slabs, corr, scratch, false, |block, out, streams| {
         add_block_128_permute(slabs, block, out, streams)
     });
-    summarise_rotation(slabs.n, &scratch.levels, scale)
+    summarise_rotation_avx512(slabs.n, &scratch.levels, scale)
+}
+
+/// [`summarise_rotation`], with the column sums of N = 128 in registers
+/// ([`rotation_column_sums_128`]); other N take the shared code.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+fn summarise_rotation_avx512(n: usize, grid: &[i32], scale: f64) -> (usize, f64, f64) {
+    if n != 128 {
+        return summarise_rotation(n, grid, scale);
+    }
+    let (column_max, sums) = rotation_column_sums_128(grid, scale);
+    rotation_from_column_sums(&column_max, &sums, scale)
+}
+
+/// [`rotation_column_sums`] for N = 128, bit for bit: the 128 column
+/// maxima in 8 registers and the 128 f64 sums in 16, one row of 16-lane
+/// terms after another (so each column adds its terms in row order, as
+/// the shared code does), the exponential [`exp_non_positive_avx512`].
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
+fn rotation_column_sums_128(grid: &[i32], scale: f64) -> (Vec<i32>, Vec<f64>) {
+    use std::arch::x86_64::*;
+    const N: usize = 128;
+    const CHUNKS: usize = N / 16;
+    assert_eq!(grid.len(), N * N, "an N × N level grid");
+    let mut max = [_mm512_set1_epi32(i32::MIN); CHUNKS];
+    for row in grid.chunks_exact(N) {
+        for (c, m) in max.iter_mut().enumerate() {
+            *m = _mm512_max_epi32(*m, load_i32(row, 16 * c));
+        }
+    }
+    let per_level = _mm512_set1_ps((1.0 / scale) as f32);
+    let floor = _mm512_set1_epi32(-(1 << 24));
+    let mut sums = [_mm512_setzero_pd(); 2 * CHUNKS];
+    for row in grid.chunks_exact(N) {
+        for (c, &m) in max.iter().enumerate() {
+            let difference = _mm512_max_epi32(_mm512_sub_epi32(load_i32(row, 16 * c), m), floor);
+            let term =
+                exp_non_positive_avx512(_mm512_mul_ps(_mm512_cvtepi32_ps(difference), per_level));
+            let low = _mm512_cvtps_pd(_mm512_castps512_ps256(term));
+            let high = _mm512_cvtps_pd(_mm512_extractf32x8_ps::<1>(term));
+            sums[2 * c] = _mm512_add_pd(sums[2 * c], low);
+            sums[2 * c + 1] = _mm512_add_pd(sums[2 * c + 1], high);
+        }
+    }
+    let mut column_max = vec![0i32; N];
+    let mut column_sums = vec![0f64; N];
+    for c in 0..CHUNKS {
+        // SAFETY: 16 i32 and twice 8 f64 stored inside the N-value vectors
+        // (c < N / 16); unaligned stores.
+        unsafe {
+            _mm512_storeu_si512(column_max.as_mut_ptr().add(16 * c).cast(), max[c]);
+            _mm512_storeu_pd(column_sums.as_mut_ptr().add(16 * c), sums[2 * c]);
+            _mm512_storeu_pd(column_sums.as_mut_ptr().add(16 * c + 8), sums[2 * c + 1]);
+        }
+    }
+    (column_max, column_sums)
+}
+
+/// [`exp_non_positive`] on 16 lanes, the same operations in the same order
+/// (no fused multiply-adds), so the same bits.
+#[inline]
+#[target_feature(enable = "avx512f")]
+fn exp_non_positive_avx512(x: __m512) -> __m512 {
+    use crate::vote::exp_constants::*;
+    use std::arch::x86_64::*;
+    let rounded = _mm512_add_ps(
+        _mm512_mul_ps(x, _mm512_set1_ps(LOG2_E)),
+        _mm512_set1_ps(ROUND),
+    );
+    let k = _mm512_sub_ps(rounded, _mm512_set1_ps(ROUND));
+    let r = _mm512_sub_ps(
+        _mm512_sub_ps(x, _mm512_mul_ps(k, _mm512_set1_ps(LN2_HI))),
+        _mm512_mul_ps(k, _mm512_set1_ps(LN2_LO)),
+    );
+    let mut p = _mm512_set1_ps(POLYNOMIAL[0]);
+    for &c in &POLYNOMIAL[1..] {
+        p = _mm512_add_ps(_mm512_mul_ps(p, r), _mm512_set1_ps(c));
+    }
+    let biased = _mm512_sub_epi32(
+        _mm512_castps_si512(rounded),
+        _mm512_set1_epi32(EXPONENT_BIAS as i32),
+    );
+    let two_k = _mm512_castsi512_ps(_mm512_slli_epi32::<23>(biased));
+    let flushed = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(x, _mm512_set1_ps(FLUSH));
+    _mm512_mask_mov_ps(_mm512_mul_ps(p, two_k), flushed, _mm512_setzero_ps())
 }
 
 /// The vote, with `block_128` adding a block of correspondences for
