@@ -25,9 +25,9 @@
 //! `LutTable`) and widened without shuffles; each row is rotated by `D`
 //! with two byte permutes of its two cache lines (VBMI), or, without VBMI,
 //! with unaligned loads and a byte blend for the half that wraps. A single
-//! block's sums are written out directly (for the best-bin score as the
-//! 16-bit cost sums, 32 KiB, which the summary reads as they are; the
-//! 32-bit levels are written out only when asked for), and the kernel
+//! block's sums are written out directly as the 16-bit cost sums (32 KiB,
+//! which both summaries read as they are; the 32-bit levels are written
+//! out only when asked for), and the kernel
 //! keeps what the summary needs from them as it writes them (each lane's
 //! two smallest cost sums, and the smallest after each block of rows), so
 //! the summary has no pass to find the maximum and looks for its first
@@ -61,6 +61,13 @@
 //! on a random table (2⁷ levels per nat: three lookups per term, no chunk
 //! negligible), and the vote is the rest, about 16 µs, of which the loads
 //! alone take about 11 µs.
+//!
+//! The best-rotation posterior of the `-rot` measures (`score_rotation_into`)
+//! shares the vote. Its summary needs every term, `exp` of each level minus
+//! its column's maximum (a polynomial exponential, [`exp_non_positive`]);
+//! the AVX-512 copy for N = 128 keeps the 128 column maxima and f64 sums in
+//! registers and takes the terms 16 at a time, in the shared code's order:
+//! `lut/rotation_n50_b128` about 27 µs, 35 µs with the shared code.
 
 use dataset::RelativePose;
 

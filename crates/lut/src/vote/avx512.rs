@@ -47,7 +47,7 @@ pub(super) fn score(
     scratch: &mut LutScratch,
     scale: f64,
 ) -> Summary {
-    let top = vote(slabs, corr, scratch, true, |block, out, streams| {
+    let top = vote(slabs, corr, scratch, |block, out, streams| {
         add_block_128_blend(slabs, block, out, streams)
     });
     summarise_voted(scratch, top, scale)
@@ -61,7 +61,7 @@ pub(super) fn score_vbmi(
     scale: f64,
 ) -> Summary {
     // The closure inherits this function's target features.
-    let top = vote(slabs, corr, scratch, true, |block, out, streams| {
+    let top = vote(slabs, corr, scratch, |block, out, streams| {
         add_block_128_permute(slabs, block, out, streams)
     });
     summarise_voted(scratch, top, scale)
@@ -74,10 +74,10 @@ pub(super) fn rotation(
     scratch: &mut LutScratch,
     scale: f64,
 ) -> (usize, f64, f64) {
-    vote(slabs, corr, scratch, false, |block, out, streams| {
+    let top = vote(slabs, corr, scratch, |block, out, streams| {
         add_block_128_blend(slabs, block, out, streams)
     });
-    summarise_rotation_avx512(slabs.n, &scratch.levels, scale)
+    summarise_rotation_avx512(slabs.n, scratch, top.is_some(), scale)
 }
 
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vbmi")]
@@ -87,47 +87,73 @@ pub(super) fn rotation_vbmi(
     scratch: &mut LutScratch,
     scale: f64,
 ) -> (usize, f64, f64) {
-    vote(slabs, corr, scratch, false, |block, out, streams| {
+    let top = vote(slabs, corr, scratch, |block, out, streams| {
         add_block_128_permute(slabs, block, out, streams)
     });
-    summarise_rotation_avx512(slabs.n, &scratch.levels, scale)
+    summarise_rotation_avx512(slabs.n, scratch, top.is_some(), scale)
 }
 
-/// [`summarise_rotation`], with the column sums of N = 128 in registers
-/// ([`rotation_column_sums_128`]); other N take the shared code.
+/// [`summarise_rotation`] of the last vote (`one_block`: it left only the
+/// 16-bit cost sums, see [`vote`]), with the column sums of N = 128 in
+/// registers ([`rotation_column_sums_128`]); other N take the shared code.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn summarise_rotation_avx512(n: usize, grid: &[i32], scale: f64) -> (usize, f64, f64) {
-    if n != 128 {
-        return summarise_rotation(n, grid, scale);
-    }
-    let (column_max, sums) = rotation_column_sums_128(grid, scale);
+fn summarise_rotation_avx512(
+    n: usize,
+    scratch: &LutScratch,
+    one_block: bool,
+    scale: f64,
+) -> (usize, f64, f64) {
+    let (column_max, sums) = match (n, one_block) {
+        (128, true) => {
+            let costs = &scratch.block[..];
+            assert_eq!(costs.len(), 128 * 128, "one block's cost sums");
+            // The levels are minus the cost sums.
+            rotation_column_sums_128(
+                |at| {
+                    let chunk = &costs[at..at + 16];
+                    // SAFETY: `chunk` holds 16 readable u16 (32 bytes);
+                    // unaligned load.
+                    let sums = unsafe { _mm256_loadu_si256(chunk.as_ptr().cast()) };
+                    _mm512_sub_epi32(_mm512_setzero_si512(), _mm512_cvtepu16_epi32(sums))
+                },
+                scale,
+            )
+        }
+        (128, false) => {
+            let levels = &scratch.levels[..];
+            assert_eq!(levels.len(), 128 * 128, "the level sums");
+            rotation_column_sums_128(|at| load_i32(levels, at), scale)
+        }
+        _ => return summarise_rotation(n, &scratch.levels, scale),
+    };
     rotation_from_column_sums(&column_max, &sums, scale)
 }
 
-/// [`rotation_column_sums`] for N = 128, bit for bit: the 128 column
+/// [`rotation_column_sums`] for N = 128, bit for bit, on the levels that
+/// `levels(at)` gives (16 of them, from cell `at`): the 128 column
 /// maxima in 8 registers and the 128 f64 sums in 16, one row of 16-lane
 /// terms after another (so each column adds its terms in row order, as
 /// the shared code does), the exponential [`exp_non_positive_avx512`].
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn rotation_column_sums_128(grid: &[i32], scale: f64) -> (Vec<i32>, Vec<f64>) {
+fn rotation_column_sums_128(levels: impl Fn(usize) -> __m512i, scale: f64) -> (Vec<i32>, Vec<f64>) {
     use std::arch::x86_64::*;
     const N: usize = 128;
     const CHUNKS: usize = N / 16;
-    assert_eq!(grid.len(), N * N, "an N × N level grid");
     let mut max = [_mm512_set1_epi32(i32::MIN); CHUNKS];
-    for row in grid.chunks_exact(N) {
+    for row in 0..N {
         for (c, m) in max.iter_mut().enumerate() {
-            *m = _mm512_max_epi32(*m, load_i32(row, 16 * c));
+            *m = _mm512_max_epi32(*m, levels(row * N + 16 * c));
         }
     }
     let per_level = _mm512_set1_ps((1.0 / scale) as f32);
     let floor = _mm512_set1_epi32(-(1 << 24));
     let mut sums = [_mm512_setzero_pd(); 2 * CHUNKS];
-    for row in grid.chunks_exact(N) {
+    for row in 0..N {
         for (c, &m) in max.iter().enumerate() {
-            let difference = _mm512_max_epi32(_mm512_sub_epi32(load_i32(row, 16 * c), m), floor);
+            let level = levels(row * N + 16 * c);
+            let difference = _mm512_max_epi32(_mm512_sub_epi32(level, m), floor);
             let term =
                 exp_non_positive_avx512(_mm512_mul_ps(_mm512_cvtepi32_ps(difference), per_level));
             let low = _mm512_cvtps_pd(_mm512_castps512_ps256(term));
@@ -181,30 +207,24 @@ fn exp_non_positive_avx512(x: __m512) -> __m512 {
 
 /// The vote, with `block_128` adding a block of correspondences for
 /// N = 128 (the two rotations below); for a single such block, what it
-/// gathered for the summary as it wrote the sums, which with `costs` are
-/// only the 16-bit cost sums (see `LutScratch::costs_only`).
+/// gathered for the summary as it wrote the sums, which are then only the
+/// 16-bit cost sums (see `LutScratch::costs_only`).
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq")]
 fn vote(
     slabs: &Slabs<'_>,
     corr: &[BinnedCorrespondence],
     scratch: &mut LutScratch,
-    costs: bool,
     mut block_128: impl FnMut(&[BinnedCorrespondence], BlockSums<'_>, &mut Vec<Stream>) -> VoteTop,
 ) -> Option<VoteTop> {
     let n = slabs.n;
     if n == 128 && corr.len() <= BLOCK {
-        // One block: its sums go straight into the levels or the cost sums,
-        // without a 16-bit grid to clear, fill and convert. Every cell is
-        // overwritten, so cells left from the last vote need no clearing.
-        scratch.costs_only = costs;
-        let out = if costs {
-            scratch.block.resize(n * n, 0);
-            BlockSums::Costs(&mut scratch.block)
-        } else {
-            scratch.levels.resize(n * n, 0);
-            BlockSums::Levels(&mut scratch.levels)
-        };
+        // One block: its sums go straight into the cost sums, without a
+        // 16-bit grid to clear, fill and convert. Every cell is overwritten,
+        // so cells left from the last vote need no clearing.
+        scratch.costs_only = true;
+        scratch.block.resize(n * n, 0);
+        let out = BlockSums::Costs(&mut scratch.block);
         return Some(block_128(corr, out, &mut scratch.streams));
     }
     // The closure inherits this function's target features.
@@ -222,9 +242,6 @@ fn vote(
 enum BlockSums<'a> {
     /// Added into a 16-bit grid, one block of several (see `vote_blocks`).
     Add(&'a mut [u16]),
-    /// Written, negated and widened, over the N² level sums: the only
-    /// block.
-    Levels(&'a mut [i32]),
     /// Written over the N² 16-bit cost sums: the only block.
     Costs(&'a mut [u16]),
 }
@@ -435,14 +452,6 @@ fn add_block_128(
                     }
                 }
             }
-            BlockSums::Levels(levels) => {
-                for (row, sums) in levels[cells].chunks_exact_mut(N).zip(&sums) {
-                    let (low, high) = row.split_at_mut(64);
-                    store_levels(low, top.half::<0>(sums[0], sums[1], pairs));
-                    store_levels(high, top.half::<1>(sums[2], sums[3], pairs));
-                }
-                running[phi0 / PHI_ROWS] = top.smallest();
-            }
             BlockSums::Costs(costs) => {
                 for (row, sums) in costs[cells].chunks_exact_mut(N).zip(&sums) {
                     let (low, high) = row.split_at_mut(64);
@@ -455,25 +464,6 @@ fn add_block_128(
     }
     top.running = running;
     top
-}
-
-/// Writes 64 levels, minus the cost sums `sums` (32 per vector), into
-/// `cells`.
-#[inline]
-#[target_feature(enable = "avx512f,avx512bw,avx512dq")]
-fn store_levels(cells: &mut [i32], sums: [__m512i; 2]) {
-    let zero = _mm512_setzero_si512();
-    for (cells, sums) in cells.chunks_exact_mut(32).zip(sums) {
-        let halves = [
-            _mm512_castsi512_si256(sums),
-            _mm512_extracti64x4_epi64::<1>(sums),
-        ];
-        for (cells, half) in cells.chunks_exact_mut(16).zip(halves) {
-            let levels = _mm512_sub_epi32(zero, _mm512_cvtepu16_epi32(half));
-            // SAFETY: `cells` holds 16 writable i32; unaligned store.
-            unsafe { _mm512_storeu_si512(cells.as_mut_ptr().cast(), levels) }
-        }
-    }
 }
 
 /// Writes 64 cost sums `sums` (32 per vector) into `cells`.
