@@ -1495,10 +1495,14 @@ fn stress_uniform(rng: &mut rand_pcg::Pcg64) -> f32 {
     (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32 * 2.0 - 1.0
 }
 
-/// Sets that stress the int8 quantisation (see `vnni`), as (name, dim, a,
-/// b), for tests of the kernels and of the matcher.
+/// A named test case: (name, dim, a, b), row-major sets.
 #[cfg(test)]
-pub(crate) fn quantisation_stress() -> Vec<(&'static str, usize, Vec<f32>, Vec<f32>)> {
+pub(crate) type StressCase = (&'static str, usize, Vec<f32>, Vec<f32>);
+
+/// Sets that stress the quantisation (see `vnni`), for tests of the
+/// kernels and of the matcher.
+#[cfg(test)]
+pub(crate) fn quantisation_stress() -> Vec<StressCase> {
     use rand::SeedableRng;
     let mut rng = rand_pcg::Pcg64::seed_from_u64(4);
     let mut rows = |n: usize, dim: usize, scale: f32| -> Vec<f32> {

@@ -832,6 +832,13 @@ mod tests {
     /// Both code widths.
     const WIDTHS: [Codes; 2] = [Codes::I8, Codes::I16];
 
+    /// Every stress set with each code width.
+    fn width_cases() -> impl Iterator<Item = (Codes, crate::kernel::StressCase)> {
+        WIDTHS
+            .into_iter()
+            .flat_map(|w| adversarial().into_iter().map(move |case| (w, case)))
+    }
+
     /// The quantisation of one row, plainly: (step, codes).
     fn quantise(row: &[f32], width: Codes) -> (f32, Vec<i32>) {
         let c = width.max_code(row.len()) as f32;
@@ -1044,10 +1051,7 @@ mod tests {
         if !available() {
             return;
         }
-        for (width, (name, dim, a, b)) in WIDTHS
-            .into_iter()
-            .flat_map(|w| adversarial().into_iter().map(move |case| (w, case)))
-        {
+        for (width, (name, dim, a, b)) in width_cases() {
             let (pa, pb) = packings(&a, &b, dim, width);
             let tiles = all_tiles(&pa, &pb);
             let scan = RowScan {
@@ -1092,10 +1096,7 @@ mod tests {
         if !available() {
             return;
         }
-        for (width, (name, dim, a, b)) in WIDTHS
-            .into_iter()
-            .flat_map(|w| adversarial().into_iter().map(move |case| (w, case)))
-        {
+        for (width, (name, dim, a, b)) in width_cases() {
             let name = format!("{width:?} {name}");
             let approx = approximate(&a, &b, dim, width).expect("in range");
             let (pa, pb) = packings(&a, &b, dim, width);
