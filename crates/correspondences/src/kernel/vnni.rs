@@ -714,13 +714,45 @@ fn scan_vnni((rows, i): (&Panels, usize), panels: &Panels, limit: f64) -> Vec<u3
             q += step;
         }
         let live = (chunk * NB).min(panels.rows - p0 * NB);
-        for (c, &d) in buf[0][..live].iter().enumerate() {
-            if f64::from(d) <= limit {
-                out.push((p0 * NB + c) as u32);
-            }
-        }
+        keep_at_most(&buf[0][..live], limit, p0 * NB, &mut out);
     }
     out
+}
+
+/// Appends to `out` the indices `first + c` of the values `d = values[c]`
+/// with `d ≤ limit` (as real numbers), in order, 16 at a time: a compare
+/// against the largest f32 at most `limit` (the same test: `d` is an f32)
+/// and a compressed store of the indices.
+#[target_feature(enable = "avx512f")]
+fn keep_at_most(values: &[f32], limit: f64, first: usize, out: &mut Vec<u32>) {
+    use std::arch::x86_64::*;
+    let nearest = limit as f32;
+    let below = if f64::from(nearest) > limit {
+        nearest.next_down()
+    } else {
+        nearest
+    };
+    let threshold = _mm512_set1_ps(below);
+    out.reserve(values.len());
+    let mut index = _mm512_add_epi32(
+        _mm512_set1_epi32(first as i32),
+        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+    );
+    for chunk in values.chunks(NB) {
+        let live = ((1u32 << chunk.len()) - 1) as __mmask16;
+        // SAFETY: the masked load reads the chunk's `len` values; the
+        // compressed store writes at most `len` indices into the spare
+        // capacity reserved above (`values.len()` in all), then the length
+        // grows by the number written.
+        unsafe {
+            let v = _mm512_maskz_loadu_ps(live, chunk.as_ptr());
+            let keep = _mm512_mask_cmp_ps_mask::<_CMP_LE_OQ>(live, v, threshold);
+            let end = out.as_mut_ptr().add(out.len());
+            _mm512_mask_compressstoreu_epi32(end.cast(), keep, index);
+            out.set_len(out.len() + keep.count_ones() as usize);
+        }
+        index = _mm512_add_epi32(index, _mm512_set1_epi32(NB as i32));
+    }
 }
 
 /// The quantised pass on `pa` (built `unsigned` for int8) and `pb`
@@ -1182,6 +1214,50 @@ mod tests {
             int16 > 0.0 && int16 < 1e-3 && int16 * 32.0 < int8,
             "{int16}"
         );
+    }
+
+    /// The vector filter of the scans keeps exactly the values a plain f64
+    /// comparison keeps, also for limits between two f32 values, at f32
+    /// values, beyond the f32 range, infinite or NaN, and for lengths that
+    /// are not whole vectors.
+    #[test]
+    fn scan_filter_keeps_what_a_plain_comparison_keeps() {
+        if !available() {
+            return;
+        }
+        let mut rng = Pcg64::seed_from_u64(41);
+        for len in [0usize, 1, 15, 16, 17, 40, 128] {
+            let mut values: Vec<f32> = (0..len).map(|_| uniform(&mut rng)).collect();
+            if len > 2 {
+                values[1] = f32::INFINITY;
+                values[2] = values[0];
+            }
+            let mut limits = vec![
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NAN,
+                1e300,
+                -1e300,
+                0.0,
+            ];
+            for &v in values.iter().take(6) {
+                let v = f64::from(v);
+                limits.extend([v, v + 1e-12, v - 1e-12, v * (1.0 + 1e-9), v * (1.0 - 1e-9)]);
+            }
+            for limit in limits {
+                let first = 37 * len;
+                let mut got = vec![7u32];
+                // SAFETY: the test returns above where AVX-512 is missing.
+                unsafe { keep_at_most(&values, limit, first, &mut got) };
+                let mut want = vec![7u32];
+                want.extend(
+                    (0..len)
+                        .filter(|&c| f64::from(values[c]) <= limit)
+                        .map(|c| (first + c) as u32),
+                );
+                assert_eq!(got, want, "len {len}, limit {limit:e}");
+            }
+        }
     }
 
     /// The constants are the powers of two their docs name.
