@@ -688,7 +688,11 @@ fn scan_vnni((rows, i): (&Panels, usize), panels: &Panels, limit: f64) -> Vec<u3
         let chunk = SCAN_PANELS.min(panels.panels - p0);
         let mut q = 0;
         while q < chunk {
-            let step = if q + 2 <= chunk { 2 } else { 1 };
+            let step = match chunk - q {
+                4.. => 4,
+                2 | 3 => 2,
+                _ => 1,
+            };
             let (p, cols) = (p0 + q, (p0 + q) * NB..(p0 + q + step) * NB);
             let args = (
                 &panels.data[p * panel_len..(p + step) * panel_len],
@@ -706,8 +710,10 @@ fn scan_vnni((rows, i): (&Panels, usize), panels: &Panels, limit: f64) -> Vec<u3
                 q * NB,
             );
             match (rows.codes, step) {
+                (Codes::I8, 4) => dots_vnni::<1, 4, 0, false>(at),
                 (Codes::I8, 2) => dots_vnni::<1, 2, 0, false>(at),
                 (Codes::I8, _) => dots_vnni::<1, 1, 0, false>(at),
+                (Codes::I16, 4) => dots_vnni::<1, 4, 0, true>(at),
                 (Codes::I16, 2) => dots_vnni::<1, 2, 0, true>(at),
                 (Codes::I16, _) => dots_vnni::<1, 1, 0, true>(at),
             }
