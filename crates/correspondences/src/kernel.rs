@@ -220,12 +220,11 @@ impl ColTops {
 /// absolute `(dim + 8) · 2⁻¹⁴⁶` covers results and squares that fall below
 /// the normal range (at most half a subnormal step, 2⁻¹⁵⁰, per operation).
 #[inline]
-pub(crate) fn error_bound_sq(dim: usize, max_a_sq: f32, max_b_sq: f32) -> f64 {
+pub(crate) fn error_bound_sq(dim: usize, max_a_sq: f64, max_b_sq: f64) -> f64 {
     let unit_roundoff = f64::from(f32::EPSILON) / 2.0;
     // 2⁻¹⁴⁶.
     let underflow = (dim as f64 + 8.0) * 1.1210387714598537e-44;
-    (4.0 * dim as f64 + 32.0) * unit_roundoff * (f64::from(max_a_sq) + f64::from(max_b_sq))
-        + underflow
+    (4.0 * dim as f64 + 32.0) * unit_roundoff * (max_a_sq + max_b_sq) + underflow
 }
 
 /// [`crate::exact_distance_sq`] for this CPU: the AVX-512F/VL copy when the
@@ -441,7 +440,7 @@ fn approximate_packed(
     pass(a, na, dim, packed, &mut rows, &mut cols);
     let max_a_sq = na.iter().copied().fold(0.0f32, f32::max);
     let max_b_sq = packed.max_norm_sq();
-    let bound = error_bound_sq(dim, max_a_sq, max_b_sq);
+    let bound = error_bound_sq(dim, f64::from(max_a_sq), f64::from(max_b_sq));
     let low_mask = key_mask(packed.panels).expect("at most 2^20 panels: checked by the caller");
     let row_bound = bound + key_error_sq(low_mask, max_a_sq, max_b_sq, bound);
     Approx {
@@ -1634,7 +1633,7 @@ mod tests {
                 .chunks_exact(dim)
                 .map(|r| r.iter().map(|x| x * x).sum::<f32>())
                 .fold(0.0f32, f32::max);
-            let eps = error_bound_sq(dim, max_a, packed.max_norm_sq());
+            let eps = error_bound_sq(dim, f64::from(max_a), f64::from(packed.max_norm_sq()));
             // Row values are keys: the panel number in the low bits.
             let low_mask = key_mask(packed.panels).expect("few panels");
             let row_eps = eps + key_error_sq(low_mask, max_a, packed.max_norm_sq(), eps);

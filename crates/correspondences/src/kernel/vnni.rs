@@ -821,29 +821,38 @@ fn approximate_panels<'p>(
         Codes::I8 => 0.0,
         Codes::I16 => 4.0 * UNIT,
     };
-    let rounding =
-        |x_sq: f64, y_sq: f64| error_bound_sq(dim, x_sq as f32, y_sq as f32) + SUBNORMAL_RESULTS;
-    let row_bound: Vec<f64> = (0..pa.rows)
-        .map(|i| {
-            let deq = pa.norm[i] + pa.err[i];
-            2.0 * (pa.err[i] * max_b + deq * max_err_b)
+    let rounding = |x_sq: f64, y_sq: f64| error_bound_sq(dim, x_sq, y_sq) + SUBNORMAL_RESULTS;
+    let low_mask = key_mask(pb.panels).expect("checked by the callers");
+    // The keys' perturbation, for values up to the largest bound any row
+    // can have (a row's bound grows with its `|x|` and `|x − x̃|`).
+    let worst = 2.0 * (max_err_a * max_b + max_deq_a * max_err_b)
+        + convert * max_deq_a * max_deq_b
+        + rounding(big_a, big_b);
+    let key = key_error_sq(low_mask, big_a as f32, big_b as f32, worst);
+    // Plain loops over the per-row values (the compiler vectorises them).
+    let row_bound: Vec<f64> = pa.norm[..pa.rows]
+        .iter()
+        .zip(&pa.err[..pa.rows])
+        .map(|(&norm, &err)| {
+            let deq = norm + err;
+            2.0 * (err * max_b + deq * max_err_b)
                 + convert * deq * max_deq_b
                 + rounding(deq * deq, big_b)
+                + key
         })
         .collect();
-    let col_bound: Vec<f64> = (0..pb.rows)
-        .map(|j| {
-            let deq = pb.norm[j] + pb.err[j];
-            2.0 * (max_err_a * pb.norm[j] + max_deq_a * pb.err[j])
+    let col_bound: Vec<f64> = pb.norm[..pb.rows]
+        .iter()
+        .zip(&pb.err[..pb.rows])
+        .map(|(&norm, &err)| {
+            let deq = norm + err;
+            2.0 * (max_err_a * norm + max_deq_a * err)
                 + convert * max_deq_a * deq
                 + rounding(big_a, deq * deq)
         })
         .collect();
-    let low_mask = key_mask(pb.panels).expect("checked by the callers");
-    let worst = row_bound.iter().copied().fold(0.0, f64::max);
-    let key = key_error_sq(low_mask, big_a as f32, big_b as f32, worst);
     Some(Approx {
-        row_bound_sq: row_bound.into_iter().map(|e| e + key).collect(),
+        row_bound_sq: row_bound,
         col_bound_sq: col_bound,
         rows,
         cols,
