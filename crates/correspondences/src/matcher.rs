@@ -569,6 +569,7 @@ fn match_dense_with<'p>(
     let nearest_of_all =
         |x, set: &[f32]| exact_nearest(x, set.chunks_exact(dim).enumerate(), exact_distance_sq);
     let ratio = f64::from(config.ratio);
+    let ratio_sq = ratio * ratio;
     let exact_row = |i: usize, j: u32| {
         exact_distance_sq(
             &a[i * dim..(i + 1) * dim],
@@ -583,17 +584,18 @@ fn match_dense_with<'p>(
         let x = &a[i * dim..(i + 1) * dim];
         let top = rows[i];
         let [v1, v2, v3] = top.value_sq.map(f64::from);
-        // `slack` covers the f64 rounding of these tests and the exact
-        // distances' own (about 1e-15 relative); sqrt and products are
-        // monotone, so bounds carry through.
+        // `slack` covers the f64 rounding of these tests (on squares: `d1 <
+        // ratio · d2` on distances is `d1² < ratio² · d2²`) and of the
+        // exact test on exact distances (each about 1e-16 relative); the
+        // tests are monotone in the values, so bounds carry through.
         let slack = approx.row_bound_sq[i] + 1e-12 * (v1 + v2);
         let (lo1, hi1) = ((v1 - slack).max(0.0), v1 + slack);
         let (lo2, hi2) = ((v2 - slack).max(0.0), v2 + slack);
-        if lo1.sqrt() >= ratio * hi2.sqrt() {
+        if lo1 >= ratio_sq * hi2 {
             return None;
         }
         if let Some(j1) = top.index[0]
-            && hi1.sqrt() < ratio * lo2.sqrt()
+            && hi1 < ratio_sq * lo2
         {
             return Some((j1, exact_row(i, j1)));
         }
