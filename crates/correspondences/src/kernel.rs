@@ -1465,7 +1465,7 @@ pub(crate) fn approximations() -> Vec<(&'static str, Approximate)> {
                 })
             }));
         }
-        if vnni::available() {
+        if vnni::Engine::Vnni.usable() {
             out.push(("vnni", |a, b, d| {
                 vnni::approximate_with(a, b, d, vnni::Codes::I8, vnni::Engine::Vnni)
                     .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
@@ -1474,6 +1474,18 @@ pub(crate) fn approximations() -> Vec<(&'static str, Approximate)> {
                 vnni::approximate_with(a, b, d, vnni::Codes::I16, vnni::Engine::Vnni)
                     .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
+        }
+        if vnni::Engine::AvxVnni.usable() {
+            out.push(("avx-vnni", |a, b, d| {
+                vnni::approximate_with(a, b, d, vnni::Codes::I8, vnni::Engine::AvxVnni)
+                    .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
+            }));
+            out.push(("avx-vnni-int16", |a, b, d| {
+                vnni::approximate_with(a, b, d, vnni::Codes::I16, vnni::Engine::AvxVnni)
+                    .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
+            }));
+        } else {
+            eprintln!("note: AVX-VNNI is missing here: the AVX-VNNI passes are not tested");
         }
         if vnni::Engine::Amx.usable() {
             out.push(("amx", |a, b, d| {

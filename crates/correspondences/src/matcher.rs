@@ -931,7 +931,7 @@ mod tests {
         let sa = DescriptorSet::new(&a, 32, None).expect("valid");
         let vnni = kernel::approximations()
             .iter()
-            .any(|(name, _)| *name == "vnni");
+            .any(|(name, _)| *name == "vnni" || *name == "avx-vnni");
         for pass in [FirstPass::Int8, FirstPass::Int16] {
             assert_eq!(PreparedDescriptors::new(&sa, pass).is_quantised(), vnni);
         }

@@ -61,8 +61,8 @@ use std::borrow::Cow;
 mod amx;
 
 use super::{
-    Approx, Avx512, ColTops, EMPTY_ROW, NB, TC, TR, TileBuf, Tiles, error_bound_sq, key_error_sq,
-    key_mask, pass_core,
+    Approx, Avx2, Avx512, ColTops, EMPTY_ROW, NB, RowTop, TC, TR, TileBuf, Tiles, error_bound_sq,
+    key_error_sq, key_mask, pass_core,
 };
 
 /// The largest dimension for the quantised passes: keeps the int8 `|D| <
@@ -169,22 +169,36 @@ impl Panels {
     }
 
     /// Quantises and packs the `rows × dim` values of `data` into `codes`
-    /// (`unsigned`: the offset int8 side; never for int16), 16 rows at a
-    /// time: each dimension of the 16 rows is one (masked) gather, so every
-    /// per-row quantity is a lane and needs no horizontal sum.
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-    fn new(data: &[f32], dim: usize, unsigned: bool, codes: Codes) -> Self {
-        use std::arch::x86_64::*;
+    /// (`unsigned`: the offset int8 side; never for int16) with the
+    /// quantiser of `engine`, which must be usable here: AVX-512 gathers
+    /// ([`Panels::new_avx512`]) for the 512-bit engines, the lane loops of
+    /// [`Panels::new_lanes`] compiled for AVX2 + FMA for AVX-VNNI. Both
+    /// give the same bits, so the packing does not depend on the engine.
+    fn new(data: &[f32], dim: usize, unsigned: bool, codes: Codes, engine: Engine) -> Self {
+        assert!(
+            engine.usable(),
+            "quantiser of an engine that does not run here"
+        );
+        match engine {
+            // SAFETY: the engine is usable (asserted above): AVX2 and FMA
+            // were detected.
+            Engine::AvxVnni => unsafe { Self::new_avx2(data, dim, unsigned, codes) },
+            // SAFETY: as above: AVX-512F/BW/VL were detected.
+            Engine::Vnni | Engine::Amx => unsafe { Self::new_avx512(data, dim, unsigned, codes) },
+        }
+    }
+
+    /// The packing's shape for `data` with every code 0, every step 0,
+    /// every squared norm `+∞` and every bound 0 (to be filled in).
+    fn zeroed(data: &[f32], dim: usize, unsigned: bool, codes: Codes) -> Self {
         assert!(
             !unsigned || codes == Codes::I8,
             "only int8 has an unsigned side"
         );
         let rows = data.len() / dim;
         let panels = rows.div_ceil(NB);
-        let per_group = codes.per_group();
-        let groups = dim.div_ceil(per_group);
-        let max_code = codes.max_code(dim);
-        let mut out = Self {
+        let groups = dim.div_ceil(codes.per_group());
+        Self {
             data: vec![0; panels * groups * NB * GROUP],
             codes,
             init: vec![0; panels * NB],
@@ -199,7 +213,19 @@ impl Panels {
             rows,
             panels,
             groups,
-        };
+        }
+    }
+
+    /// The AVX-512 quantiser, 16 rows at a time: each dimension of the 16
+    /// rows is one (masked) gather, so every per-row quantity is a lane and
+    /// needs no horizontal sum.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    fn new_avx512(data: &[f32], dim: usize, unsigned: bool, codes: Codes) -> Self {
+        use std::arch::x86_64::*;
+        let mut out = Self::zeroed(data, dim, unsigned, codes);
+        let (rows, panels, groups) = (out.rows, out.panels, out.groups);
+        let per_group = codes.per_group();
+        let max_code = codes.max_code(dim);
         // The gathered values of one panel, `[k][c]`.
         let mut column = vec![_mm512_setzero_ps(); dim];
         let idx = _mm512_mullo_epi32(
@@ -333,6 +359,101 @@ impl Panels {
         out.max_deq = _mm512_reduce_max_pd(max_deq);
         out
     }
+
+    /// [`Panels::new_lanes`] compiled for AVX2 + FMA (the compiler turns
+    /// its 16-element loops into pairs of 8-lane operations).
+    #[target_feature(enable = "avx2,fma")]
+    fn new_avx2(data: &[f32], dim: usize, unsigned: bool, codes: Codes) -> Self {
+        Self::new_lanes(data, dim, unsigned, codes)
+    }
+
+    /// The AVX-512 quantiser ([`Panels::new_avx512`]) in plain Rust, lane
+    /// `c` of each of its registers an element of a 16-element array: the
+    /// 16 rows of a panel are transposed to `[k][c]` (zero past the rows,
+    /// as the masked gathers give), then every step is the same operation
+    /// in the same order (the same products, FMAs, roundings to nearest
+    /// even, clamps and f64 square roots, each correctly rounded), so the
+    /// packing is the same, bit for bit, and the bounds hold for the same
+    /// reasons (see there).
+    #[inline(always)]
+    fn new_lanes(data: &[f32], dim: usize, unsigned: bool, codes: Codes) -> Self {
+        let mut out = Self::zeroed(data, dim, unsigned, codes);
+        let groups = out.groups;
+        let per_group = codes.per_group();
+        let max_code = codes.max_code(dim);
+        let (lo, hi) = (-max_code as f32, max_code as f32);
+        let bits = 32 / per_group;
+        let field = ((1u64 << bits) - 1) as u32;
+        let flip = if unsigned { 0x8080_8080u32 } else { 0 };
+        let offset = if codes == Codes::I8 { -128 } else { 0 };
+        // The f64 steps of `new_avx512`'s `roots` and `err_roots`.
+        let roots = |sum: f32| {
+            let s = (f64::from(sum) + dim as f64 * TINY) * (1.0 + 2.0 * (dim as f64 + 2.0) * UNIT);
+            s.sqrt() * (1.0 + 1e-15)
+        };
+        let err_roots = |sum: f32| roots(sum).mul_add(1.0 + 2.0 * UNIT, (dim as f64).sqrt() * TINY);
+        let mut column = vec![[0.0f32; NB]; dim];
+        let (mut max_norm, mut max_err, mut max_deq) = (0.0f64, 0.0f64, 0.0f64);
+        for (p, src) in data.chunks(NB * dim).enumerate() {
+            let live = src.len() / dim;
+            for (k, v) in column.iter_mut().enumerate() {
+                for c in 0..NB {
+                    v[c] = if c < live { src[c * dim + k] } else { 0.0 };
+                }
+            }
+            let mut max = [0.0f32; NB];
+            for v in &column {
+                for c in 0..NB {
+                    max[c] = max[c].max(v[c].abs());
+                }
+            }
+            let step: [f32; NB] =
+                std::array::from_fn(|c| (max[c] * (1.0 / max_code as f32)).max(f32::MIN_POSITIVE));
+            let inv: [f32; NB] = std::array::from_fn(|c| 1.0 / step[c]);
+            let (mut sum, mut n, mut e) = ([0i32; NB], [0.0f32; NB], [0.0f32; NB]);
+            for (g, dims) in column.chunks(per_group).enumerate() {
+                let mut word = [0u32; NB];
+                for (t, v) in dims.iter().enumerate() {
+                    for c in 0..NB {
+                        // Round to nearest even, then clamp: the same integer
+                        // as the AVX-512 conversion and integer clamp (|v · inv|
+                        // stays far below 2³¹).
+                        let code = (v[c] * inv[c]).round_ties_even().clamp(lo, hi);
+                        sum[c] = sum[c].wrapping_add(code as i32);
+                        n[c] = v[c].mul_add(v[c], n[c]);
+                        // x − code · step, rounded once.
+                        let err = (-code).mul_add(step[c], v[c]);
+                        e[c] = err.mul_add(err, e[c]);
+                        word[c] |= (code as i32 as u32 & field) << (bits * t);
+                    }
+                }
+                let at = (p * groups + g) * NB * GROUP;
+                for (c, w) in word.iter().enumerate() {
+                    out.data[at + c * GROUP..at + (c + 1) * GROUP]
+                        .copy_from_slice(&(w ^ flip).to_le_bytes());
+                }
+            }
+            for c in 0..NB {
+                let at = p * NB + c;
+                out.init[at] = sum[c].wrapping_mul(offset);
+                out.scale[at] = step[c] * -2.0;
+                if c < live {
+                    out.step[at] = step[c];
+                    out.norm_sq[at] = n[c];
+                }
+                let (norm, err) = (roots(n[c]), err_roots(e[c]));
+                max_norm = max_norm.max(norm);
+                max_err = max_err.max(err);
+                max_deq = max_deq.max(norm + err);
+                out.norm[at] = norm;
+                out.err[at] = err;
+            }
+        }
+        out.max_norm = max_norm;
+        out.max_err = max_err;
+        out.max_deq = max_deq;
+        out
+    }
 }
 
 /// The approximate squared distance from the exact integer dot product `dot`
@@ -343,18 +464,28 @@ fn distance_from_dot(dot: i32, step_a: f32, na: f32, scale_b: f32, nb: f32) -> f
     (dot as f32 * scale_b).mul_add(step_a, nb) + na
 }
 
-/// Micro-tile: 8 rows × 2 panels = 16 accumulators, as in the f32 kernel.
-const MR: usize = 8;
-const NP: usize = 2;
-
-/// The int8 tiles for [`pass_core`].
-struct QuantTiles<'a> {
+/// The tiles of the quantised passes for [`pass_core`]: micro-tiles of `MR`
+/// rows of `a` × `NP` panels of `b` on the dot-product kernel `K` (AVX-512
+/// VNNI: 8 × 2 = 16 accumulators, as in the f32 kernel; AVX-VNNI: 6 × 1 =
+/// 12 of 8 lanes, the AVX2 f32 kernel's shape).
+struct QuantTiles<'a, const MR: usize, const NP: usize, K> {
     /// The unsigned side.
     a: &'a Panels,
     b: &'a Panels,
+    kernel: std::marker::PhantomData<K>,
 }
 
-impl Tiles for QuantTiles<'_> {
+impl<'a, const MR: usize, const NP: usize, K> QuantTiles<'a, MR, NP, K> {
+    fn new(a: &'a Panels, b: &'a Panels) -> Self {
+        Self {
+            a,
+            b,
+            kernel: std::marker::PhantomData,
+        }
+    }
+}
+
+impl<const MR: usize, const NP: usize, K: DotKernel> Tiles for QuantTiles<'_, MR, NP, K> {
     #[inline(always)]
     fn rows(&self) -> usize {
         self.a.rows
@@ -367,15 +498,18 @@ impl Tiles for QuantTiles<'_> {
 
     #[inline(always)]
     fn fill(&mut self, r0: usize, live: usize, p0: usize, np: usize, buf: &mut TileBuf) {
+        debug_assert!(TR.is_multiple_of(MR));
         let (a, b) = (self.a, self.b);
         let panel_len = b.groups * NB * GROUP;
+        // `a` is padded to whole panels; a micro-tile that reaches past them
+        // (MR = 6 in a last panel) reads the last padded row instead, into
+        // buffer rows past `live`, which are never read.
+        let last = a.panels * NB - 1;
         for m0 in (0..live).step_by(MR) {
-            // MR divides NB and TR, so the MR rows lie in one panel of `a`,
-            // which is padded to whole panels: they all exist.
-            let row = r0 + m0;
-            let arows: [&[u8]; MR] = std::array::from_fn(|r| a.row_codes(row + r));
-            let steps: [f32; MR] = std::array::from_fn(|r| a.step[row + r]);
-            let nar: [f32; MR] = std::array::from_fn(|r| a.norm_sq[row + r]);
+            let row = |r: usize| (r0 + m0 + r).min(last);
+            let arows: [&[u8]; MR] = std::array::from_fn(|r| a.row_codes(row(r)));
+            let steps: [f32; MR] = std::array::from_fn(|r| a.step[row(r)]);
+            let nar: [f32; MR] = std::array::from_fn(|r| a.norm_sq[row(r)]);
             let mut q = 0;
             while q < np {
                 let p = p0 + q;
@@ -388,17 +522,13 @@ impl Tiles for QuantTiles<'_> {
                     &b.norm_sq[cols],
                 );
                 let at = (&arows, &steps, &nar, args, &mut buf[..], m0, q * NB);
-                // SAFETY: `QuantTiles` is only built by `approximate_panels`,
-                // which runs only after AVX-512F/BW/VL/VNNI were detected.
-                unsafe {
-                    match (a.codes, step == NP, a.groups) {
-                        (Codes::I8, true, 8) => dots_vnni::<MR, NP, 8, false>(at),
-                        (Codes::I8, true, _) => dots_vnni::<MR, NP, 0, false>(at),
-                        (Codes::I8, false, _) => dots_vnni::<MR, 1, 0, false>(at),
-                        (Codes::I16, true, 16) => dots_vnni::<MR, NP, 16, true>(at),
-                        (Codes::I16, true, _) => dots_vnni::<MR, NP, 0, true>(at),
-                        (Codes::I16, false, _) => dots_vnni::<MR, 1, 0, true>(at),
-                    }
+                match (a.codes, step == NP, a.groups) {
+                    (Codes::I8, true, 8) => K::dots::<MR, NP, 8, false>(at),
+                    (Codes::I8, true, _) => K::dots::<MR, NP, 0, false>(at),
+                    (Codes::I8, false, _) => K::dots::<MR, 1, 0, false>(at),
+                    (Codes::I16, true, 16) => K::dots::<MR, NP, 16, true>(at),
+                    (Codes::I16, true, _) => K::dots::<MR, NP, 0, true>(at),
+                    (Codes::I16, false, _) => K::dots::<MR, 1, 0, true>(at),
                 }
                 q += step;
             }
@@ -410,8 +540,8 @@ impl Tiles for QuantTiles<'_> {
 /// scales, squared norms.
 type PanelArgs<'a> = (&'a [u8], &'a [i32], &'a [f32], &'a [f32]);
 
-/// [`dots_vnni`]'s arguments, one tuple (rows, steps and squared norms of
-/// `a`, the panels of `b`, the tile and where in it).
+/// [`DotKernel::dots`]' arguments, one tuple (rows, steps and squared norms
+/// of `a`, the panels of `b`, the tile and where in it).
 type DotsAt<'a, 'b, const MR: usize> = (
     &'a [&'a [u8]; MR],
     &'a [f32; MR],
@@ -422,17 +552,72 @@ type DotsAt<'a, 'b, const MR: usize> = (
     usize,
 );
 
-/// The distances of `MR` rows of `a` to the columns of `NP` panels, written
-/// to `out[row0 + r][col0 + c]`: int8 codes (`vpdpbusd`) or, with `WIDE`,
-/// int16 codes (`vpdpwssd`). `G` is the number of groups when known at
-/// compile time (8 int8 or 16 int16 groups for `surf32`; 0: from the
-/// shapes).
-#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-#[inline]
-fn dots_vnni<const MR: usize, const NP: usize, const G: usize, const WIDE: bool>(
-    (arows, steps, na, (panels, init, scale, nb), out, row0, col0): DotsAt<'_, '_, MR>,
-) {
-    use std::arch::x86_64::*;
+/// The instruction-set specific pieces of the quantised passes: one
+/// micro-tile of distances and the scans' filter.
+trait DotKernel {
+    /// The distances of `MR` rows of `a` to the columns of `NP` panels,
+    /// written to `out[row0 + r][col0 + c]`: int8 codes (`vpdpbusd`) or,
+    /// with `WIDE`, int16 codes (`vpdpwssd`). `G` is the number of groups
+    /// when known at compile time (8 int8 or 16 int16 groups for `surf32`;
+    /// 0: from the shapes).
+    fn dots<const MR: usize, const NP: usize, const G: usize, const WIDE: bool>(
+        at: DotsAt<'_, '_, MR>,
+    );
+    /// Appends to `out` the indices `first + c` of the values `d = values[c]`
+    /// with `d ≤ limit` (as real numbers), in order.
+    fn keep_at_most(values: &[f32], limit: f64, first: usize, out: &mut Vec<u32>);
+}
+
+/// AVX-512F/BW/VL/VNNI: 16-lane `vpdpbusd` / `vpdpwssd`; only instantiated
+/// inside functions that run after those were detected.
+struct Zmm;
+
+impl DotKernel for Zmm {
+    #[inline(always)]
+    fn dots<const MR: usize, const NP: usize, const G: usize, const WIDE: bool>(
+        at: DotsAt<'_, '_, MR>,
+    ) {
+        // SAFETY: `Zmm` is used only by `approximate_avx512` and
+        // `scan_avx512`, which run only after AVX-512F/BW/VL/VNNI were
+        // detected (`Engine::usable`).
+        unsafe { dots_vnni::<MR, NP, G, WIDE>(at) }
+    }
+
+    #[inline(always)]
+    fn keep_at_most(values: &[f32], limit: f64, first: usize, out: &mut Vec<u32>) {
+        // SAFETY: as in `dots`.
+        unsafe { keep_at_most_avx512(values, limit, first, out) }
+    }
+}
+
+/// AVX2 + FMA + AVX-VNNI: 8-lane VEX `vpdpbusd` / `vpdpwssd`, each 64-byte
+/// group vector read as two halves (rows 0–7 and 8–15 of a panel); only
+/// instantiated inside functions that run after those were detected.
+struct Ymm;
+
+impl DotKernel for Ymm {
+    #[inline(always)]
+    fn dots<const MR: usize, const NP: usize, const G: usize, const WIDE: bool>(
+        at: DotsAt<'_, '_, MR>,
+    ) {
+        // SAFETY: `Ymm` is used only by `approximate_avx_vnni` and
+        // `scan_avx_vnni`, which run only after AVX2, FMA and AVX-VNNI were
+        // detected (`Engine::usable`).
+        unsafe { dots_avx_vnni::<MR, NP, G, WIDE>(at) }
+    }
+
+    #[inline(always)]
+    fn keep_at_most(values: &[f32], limit: f64, first: usize, out: &mut Vec<u32>) {
+        keep_at_most_plain(values, limit, first, out);
+    }
+}
+
+/// Checks the shapes [`dots_vnni`] and [`dots_avx_vnni`] rely on for their
+/// unchecked loads and stores; returns the number of groups.
+#[inline(always)]
+fn check_dots_shapes<const MR: usize, const NP: usize, const G: usize>(
+    (arows, _, _, (panels, init, scale, nb), out, row0, col0): &DotsAt<'_, '_, MR>,
+) -> usize {
     let groups = if G == 0 {
         panels.len() / (NP * NB * GROUP)
     } else {
@@ -448,8 +633,21 @@ fn dots_vnni<const MR: usize, const NP: usize, const G: usize, const WIDE: bool>
                 .all(|r| r.len() == (groups - 1) * NB * GROUP + GROUP)
             && row0 + MR <= out.len()
             && col0 + NP * NB <= TC,
-        "int8 tile shapes"
+        "quantised tile shapes"
     );
+    groups
+}
+
+/// [`DotKernel::dots`] on AVX-512 VNNI: per group, one 64-byte vector per
+/// panel and one broadcast word per row.
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+#[inline]
+fn dots_vnni<const MR: usize, const NP: usize, const G: usize, const WIDE: bool>(
+    at: DotsAt<'_, '_, MR>,
+) {
+    use std::arch::x86_64::*;
+    let groups = check_dots_shapes::<MR, NP, G>(&at);
+    let (arows, steps, na, (panels, init, scale, nb), out, row0, col0) = at;
     // SAFETY: shapes checked above: each panel holds `groups` vectors of 64
     // bytes, `init`, `scale` and `nb` NB values per panel, each row of `a`
     // `groups` words of four bytes 64 bytes apart (read unaligned), and the output
@@ -494,50 +692,128 @@ fn dots_vnni<const MR: usize, const NP: usize, const G: usize, const WIDE: bool>
     }
 }
 
-/// Whether this CPU runs the int8 and int16 passes.
-pub(crate) fn available() -> bool {
+/// [`DotKernel::dots`] on AVX-VNNI: [`dots_vnni`] with each panel's 16
+/// lanes as two registers of 8 (two accumulators per row and panel), the
+/// same integer sums and the same f32 steps in the same order, so the same
+/// bits.
+#[target_feature(enable = "avx2,fma,avxvnni")]
+#[inline]
+fn dots_avx_vnni<const MR: usize, const NP: usize, const G: usize, const WIDE: bool>(
+    at: DotsAt<'_, '_, MR>,
+) {
+    use std::arch::x86_64::*;
+    const HALF: usize = NB / 2;
+    let groups = check_dots_shapes::<MR, NP, G>(&at);
+    let (arows, steps, na, (panels, init, scale, nb), out, row0, col0) = at;
+    // SAFETY: as in `dots_vnni` (the same shapes, checked above), each
+    // 64-byte vector and each NB values read as two halves of 32 bytes.
+    unsafe {
+        let pb = panels.as_ptr();
+        let start: [[__m256i; 2]; NP] = std::array::from_fn(|q| {
+            std::array::from_fn(|h| _mm256_loadu_si256(init.as_ptr().add(q * NB + h * HALF).cast()))
+        });
+        let mut acc = [start; MR];
+        for g in 0..groups {
+            let bv: [[__m256i; 2]; NP] = std::array::from_fn(|q| {
+                let at = pb.add((q * groups + g) * NB * GROUP);
+                std::array::from_fn(|h| _mm256_loadu_si256(at.add(h * HALF * GROUP).cast()))
+            });
+            for r in 0..MR {
+                let four = arows[r]
+                    .as_ptr()
+                    .add(g * NB * GROUP)
+                    .cast::<i32>()
+                    .read_unaligned();
+                let x = _mm256_set1_epi32(four);
+                for q in 0..NP {
+                    for h in 0..2 {
+                        acc[r][q][h] = if WIDE {
+                            _mm256_dpwssd_avx_epi32(acc[r][q][h], x, bv[q][h])
+                        } else {
+                            _mm256_dpbusd_avx_epi32(acc[r][q][h], x, bv[q][h])
+                        };
+                    }
+                }
+            }
+        }
+        let ld = |v: &[f32], q: usize, h: usize| _mm256_loadu_ps(v.as_ptr().add(q * NB + h * HALF));
+        let sv: [[__m256; 2]; NP] = std::array::from_fn(|q| [ld(scale, q, 0), ld(scale, q, 1)]);
+        let nv: [[__m256; 2]; NP] = std::array::from_fn(|q| [ld(nb, q, 0), ld(nb, q, 1)]);
+        for r in 0..MR {
+            let s = _mm256_set1_ps(steps[r]);
+            let nav = _mm256_set1_ps(na[r]);
+            let o = out[row0 + r].as_mut_ptr().add(col0);
+            for q in 0..NP {
+                for h in 0..2 {
+                    let t = _mm256_mul_ps(_mm256_cvtepi32_ps(acc[r][q][h]), sv[q][h]);
+                    let d = _mm256_add_ps(_mm256_fmadd_ps(t, s, nv[q][h]), nav);
+                    _mm256_storeu_ps(o.add(q * NB + h * HALF), d);
+                }
+            }
+        }
+    }
+}
+
+/// Whether this CPU has AVX-512F/BW/VL/VNNI (the 512-bit engines).
+pub(crate) fn avx512_vnni() -> bool {
     std::arch::is_x86_feature_detected!("avx512f")
         && std::arch::is_x86_feature_detected!("avx512bw")
         && std::arch::is_x86_feature_detected!("avx512vl")
         && std::arch::is_x86_feature_detected!("avx512vnni")
 }
 
-/// Which instructions take the int8 dot products; both give the same
-/// integers, so the same values and bounds. (int16 codes always take
-/// `vpdpwssd`: AMX has no 16-bit integer product.)
+/// Which instructions take the dot products; all give the same integers and
+/// the same f32 steps after them, so the same values and bounds. (int16
+/// codes take `vpdpwssd`: on the AMX engine, the AVX-512 one; AMX has no
+/// 16-bit integer product.)
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum Engine {
-    /// `vpdpbusd` micro-tiles ([`dots_vnni`]).
+    /// AVX-512 VNNI micro-tiles ([`dots_vnni`]), AVX-512 tile updates.
     Vnni,
-    /// AMX `tdpbusd` blocks ([`amx`]).
+    /// AMX `tdpbusd` blocks ([`amx`]) for int8, else as `Vnni`.
     Amx,
+    /// AVX-VNNI micro-tiles ([`dots_avx_vnni`], 256-bit VEX encoding: Intel
+    /// client CPUs since Alder Lake, which lack AVX-512) with the AVX2 f32
+    /// kernel's tile updates and reduction; also needs AVX2 and FMA.
+    AvxVnni,
 }
 
 impl Engine {
-    /// AMX where this process can use it, else VNNI.
-    pub(crate) fn best() -> Self {
-        if amx::usable() { Self::Amx } else { Self::Vnni }
+    /// Every engine, fastest first.
+    pub(crate) const ALL: [Self; 3] = [Self::Amx, Self::Vnni, Self::AvxVnni];
+
+    /// The fastest engine this process can use, if any.
+    pub(crate) fn best() -> Option<Self> {
+        Self::ALL.into_iter().find(|e| e.usable())
     }
 
-    /// Whether this engine runs here ([`available`], and for AMX
-    /// [`amx::usable`] too).
+    /// Whether this engine runs here: [`avx512_vnni`] (and [`amx::usable`]
+    /// for AMX), or AVX2, FMA and AVX-VNNI.
     pub(crate) fn usable(self) -> bool {
-        available() && (self == Self::Vnni || amx::usable())
+        match self {
+            Self::Vnni => avx512_vnni(),
+            Self::Amx => avx512_vnni() && amx::usable(),
+            Self::AvxVnni => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                    && std::arch::is_x86_feature_detected!("avxvnni")
+            }
+        }
     }
 }
 
 /// The quantised pass with `codes` over the non-empty sets `a` and `b`
 /// (row-major, `dim` values a row), with its per-row and per-column bounds,
-/// on the best [`Engine`]; `None` when the CPU lacks AVX-512F/BW/VL/VNNI,
-/// `dim > MAX_DIM`, a squared norm exceeds 2¹⁰⁰, or `b` has more than 2²⁰
-/// panels: the caller then runs the f32 kernel.
+/// on the best [`Engine`]; `None` when the CPU has none, `dim > MAX_DIM`, a
+/// squared norm exceeds 2¹⁰⁰, or `b` has more than 2²⁰ panels: the caller
+/// then runs the f32 kernel.
 pub(crate) fn approximate(
     a: &[f32],
     b: &[f32],
     dim: usize,
     codes: Codes,
 ) -> Option<Approx<'static>> {
-    approximate_with(a, b, dim, codes, Engine::best())
+    approximate_with(a, b, dim, codes, Engine::best()?)
 }
 
 /// [`approximate`] on a given engine (`None` also where it is not
@@ -552,22 +828,10 @@ pub(crate) fn approximate_with(
     if !engine.usable() || dim > MAX_DIM || key_mask((b.len() / dim).div_ceil(NB)).is_none() {
         return None;
     }
-    // SAFETY: AVX-512F/BW/VL/VNNI detected just above (`Engine::usable`).
-    unsafe { approximate_vnni(a, b, dim, codes, engine) }
-}
-
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
-fn approximate_vnni(
-    a: &[f32],
-    b: &[f32],
-    dim: usize,
-    codes: Codes,
-    engine: Engine,
-) -> Option<Approx<'static>> {
     let unsigned = codes == Codes::I8;
-    approximate_panels(
-        Cow::Owned(Panels::new(a, dim, unsigned, codes)),
-        Cow::Owned(Panels::new(b, dim, false, codes)),
+    run_pass(
+        Cow::Owned(Panels::new(a, dim, unsigned, codes, engine)),
+        Cow::Owned(Panels::new(b, dim, false, codes, engine)),
         dim,
         engine,
         None,
@@ -577,7 +841,7 @@ fn approximate_vnni(
 /// One set quantised once for either side of the quantised pass (for
 /// matching one image against many, see `crate::PreparedDescriptors`): the
 /// signed codes, and for int8 the codes offset by 128, those also row by row
-/// where AMX runs.
+/// where AMX runs. The packings are the same on every engine.
 pub(crate) struct Prepared {
     /// `b`'s side, and `a`'s too for int16.
     signed: Panels,
@@ -589,14 +853,14 @@ pub(crate) struct Prepared {
 }
 
 impl Prepared {
-    /// `None` where [`approximate`] would decline: no VNNI, `dim >
+    /// `None` where [`approximate`] would decline: no engine, `dim >
     /// MAX_DIM`, no rows, or a squared norm above 2¹⁰⁰.
     pub(crate) fn new(data: &[f32], dim: usize, codes: Codes) -> Option<Self> {
-        if !available() || dim > MAX_DIM || data.is_empty() {
+        let engine = Engine::best()?;
+        if dim > MAX_DIM || data.is_empty() {
             return None;
         }
-        // SAFETY: AVX-512F/BW/VL detected just above.
-        let signed = unsafe { Panels::new(data, dim, false, codes) };
+        let signed = Panels::new(data, dim, false, codes, engine);
         if signed.max_deq * signed.max_deq > MAX_NORM_SQ {
             return None;
         }
@@ -606,7 +870,7 @@ impl Prepared {
             unsigned
         });
         let unsigned_rows = match &unsigned {
-            Some(u) if amx::usable() && amx::fits(u.groups) => amx::by_row(u),
+            Some(u) if engine == Engine::Amx && amx::fits(u.groups) => amx::by_row(u),
             _ => Vec::new(),
         };
         Some(Self {
@@ -625,29 +889,40 @@ pub(crate) fn approximate_prepared<'p>(
     b: &'p Prepared,
     dim: usize,
 ) -> Option<Approx<'p>> {
-    key_mask(b.signed.panels)?;
-    if a.signed.codes != b.signed.codes {
-        return None;
-    }
-    // SAFETY: `Prepared` values exist only where AVX-512F/BW/VL/VNNI were
-    // detected (`Prepared::new`).
-    unsafe {
-        approximate_panels(
-            Cow::Borrowed(a.unsigned.as_ref().unwrap_or(&a.signed)),
-            Cow::Borrowed(&b.signed),
-            dim,
-            Engine::best(),
-            Some(&a.unsigned_rows)
-                .filter(|r| !r.is_empty())
-                .map(Vec::as_slice),
-        )
-    }
+    // `Prepared` values exist only where some engine is usable.
+    approximate_prepared_with(a, b, dim, Engine::best()?)
 }
 
-/// The packings a pass ran on, kept for [`RowScan::candidates`].
+/// [`approximate_prepared`] on a given engine (`None` also where it is not
+/// [`Engine::usable`]).
+pub(crate) fn approximate_prepared_with<'p>(
+    a: &'p Prepared,
+    b: &'p Prepared,
+    dim: usize,
+    engine: Engine,
+) -> Option<Approx<'p>> {
+    key_mask(b.signed.panels)?;
+    if a.signed.codes != b.signed.codes || !engine.usable() {
+        return None;
+    }
+    let a_rows = Some(&a.unsigned_rows)
+        .filter(|r| engine == Engine::Amx && !r.is_empty())
+        .map(Vec::as_slice);
+    run_pass(
+        Cow::Borrowed(a.unsigned.as_ref().unwrap_or(&a.signed)),
+        Cow::Borrowed(&b.signed),
+        dim,
+        engine,
+        a_rows,
+    )
+}
+
+/// The packings a pass ran on, kept for [`RowScan::candidates`], and the
+/// engine whose kernel scans them.
 pub(crate) struct RowScan<'p> {
     a: Cow<'p, Panels>,
     b: Cow<'p, Panels>,
+    engine: Engine,
 }
 
 impl RowScan<'_> {
@@ -655,9 +930,7 @@ impl RowScan<'_> {
     /// pass computed it) is at most `limit`, in increasing order (padding
     /// columns never, whatever the limit).
     pub(crate) fn candidates(&self, i: usize, limit: f64) -> Vec<u32> {
-        // SAFETY: a `RowScan` is only built from packings made after
-        // AVX-512F/BW/VL/VNNI were detected.
-        unsafe { scan_vnni((&self.a, i), &self.b, limit) }
+        scan(self.engine, (&self.a, i), &self.b, limit)
     }
 
     /// For int16 codes, the rows whose approximate squared distance to
@@ -668,19 +941,46 @@ impl RowScan<'_> {
     /// afterwards in the mirrored order, so within the same bounds (every
     /// term of the bound is symmetric in the two rows).
     pub(crate) fn column_candidates(&self, j: usize, limit: f64) -> Option<Vec<u32>> {
-        // SAFETY: as in `candidates`.
-        (self.a.codes == Codes::I16).then(|| unsafe { scan_vnni((&self.b, j), &self.a, limit) })
+        (self.a.codes == Codes::I16).then(|| scan(self.engine, (&self.b, j), &self.a, limit))
     }
 }
 
 /// Panels per chunk of a scan: one row of the tile buffer.
 const SCAN_PANELS: usize = TC / NB;
 
-/// [`RowScan::candidates`]: row `i` of `rows` against every panel of
-/// `panels`, a chunk of [`SCAN_PANELS`] panels at a time into one row of
-/// values (single-row micro-tiles of two panels, two accumulator chains).
+/// [`RowScan::candidates`] on `engine`'s kernel (which must be usable).
+fn scan(engine: Engine, row: (&Panels, usize), panels: &Panels, limit: f64) -> Vec<u32> {
+    assert!(
+        engine.usable(),
+        "a scan on an engine that does not run here"
+    );
+    match engine {
+        // SAFETY: the engine is usable (asserted above): AVX2, FMA and
+        // AVX-VNNI were detected.
+        Engine::AvxVnni => unsafe { scan_avx_vnni(row, panels, limit) },
+        // SAFETY: as above: AVX-512F/BW/VL/VNNI were detected.
+        Engine::Vnni | Engine::Amx => unsafe { scan_avx512(row, panels, limit) },
+    }
+}
+
+/// [`scan_with`] compiled for AVX-512 VNNI.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-fn scan_vnni((rows, i): (&Panels, usize), panels: &Panels, limit: f64) -> Vec<u32> {
+fn scan_avx512(row: (&Panels, usize), panels: &Panels, limit: f64) -> Vec<u32> {
+    scan_with::<Zmm>(row, panels, limit)
+}
+
+/// [`scan_with`] compiled for AVX-VNNI.
+#[target_feature(enable = "avx2,fma,avxvnni")]
+fn scan_avx_vnni(row: (&Panels, usize), panels: &Panels, limit: f64) -> Vec<u32> {
+    scan_with::<Ymm>(row, panels, limit)
+}
+
+/// Row `i` of `rows` against every panel of `panels`, a chunk of
+/// [`SCAN_PANELS`] panels at a time into one row of values (single-row
+/// micro-tiles of four, two or one panels: that many accumulator chains,
+/// twice as many on AVX-VNNI), then `K`'s filter.
+#[inline(always)]
+fn scan_with<K: DotKernel>((rows, i): (&Panels, usize), panels: &Panels, limit: f64) -> Vec<u32> {
     let panel_len = panels.groups * NB * GROUP;
     let mut buf = [[f32::INFINITY; TC]; 1];
     let mut out = Vec::new();
@@ -710,35 +1010,39 @@ fn scan_vnni((rows, i): (&Panels, usize), panels: &Panels, limit: f64) -> Vec<u3
                 q * NB,
             );
             match (rows.codes, step) {
-                (Codes::I8, 4) => dots_vnni::<1, 4, 0, false>(at),
-                (Codes::I8, 2) => dots_vnni::<1, 2, 0, false>(at),
-                (Codes::I8, _) => dots_vnni::<1, 1, 0, false>(at),
-                (Codes::I16, 4) => dots_vnni::<1, 4, 0, true>(at),
-                (Codes::I16, 2) => dots_vnni::<1, 2, 0, true>(at),
-                (Codes::I16, _) => dots_vnni::<1, 1, 0, true>(at),
+                (Codes::I8, 4) => K::dots::<1, 4, 0, false>(at),
+                (Codes::I8, 2) => K::dots::<1, 2, 0, false>(at),
+                (Codes::I8, _) => K::dots::<1, 1, 0, false>(at),
+                (Codes::I16, 4) => K::dots::<1, 4, 0, true>(at),
+                (Codes::I16, 2) => K::dots::<1, 2, 0, true>(at),
+                (Codes::I16, _) => K::dots::<1, 1, 0, true>(at),
             }
             q += step;
         }
         let live = (chunk * NB).min(panels.rows - p0 * NB);
-        keep_at_most(&buf[0][..live], limit, p0 * NB, &mut out);
+        K::keep_at_most(&buf[0][..live], limit, p0 * NB, &mut out);
     }
     out
 }
 
-/// Appends to `out` the indices `first + c` of the values `d = values[c]`
-/// with `d ≤ limit` (as real numbers), in order, 16 at a time: a compare
-/// against the largest f32 at most `limit` (the same test: `d` is an f32)
-/// and a compressed store of the indices.
-#[target_feature(enable = "avx512f")]
-fn keep_at_most(values: &[f32], limit: f64, first: usize, out: &mut Vec<u32>) {
-    use std::arch::x86_64::*;
+/// The largest f32 at most `limit`: for an f32 `d`, `d ≤ limit` (as real
+/// numbers) exactly when `d ≤` it (NaN for a NaN limit, which keeps
+/// nothing).
+fn f32_at_most(limit: f64) -> f32 {
     let nearest = limit as f32;
-    let below = if f64::from(nearest) > limit {
+    if f64::from(nearest) > limit {
         nearest.next_down()
     } else {
         nearest
-    };
-    let threshold = _mm512_set1_ps(below);
+    }
+}
+
+/// [`DotKernel::keep_at_most`], 16 at a time: a compare against
+/// [`f32_at_most`] and a compressed store of the indices.
+#[target_feature(enable = "avx512f")]
+fn keep_at_most_avx512(values: &[f32], limit: f64, first: usize, out: &mut Vec<u32>) {
+    use std::arch::x86_64::*;
+    let threshold = _mm512_set1_ps(f32_at_most(limit));
     out.reserve(values.len());
     let mut index = _mm512_add_epi32(
         _mm512_set1_epi32(first as i32),
@@ -761,17 +1065,122 @@ fn keep_at_most(values: &[f32], limit: f64, first: usize, out: &mut Vec<u32>) {
     }
 }
 
-/// The quantised pass on `pa` (built `unsigned` for int8) and `pb`
-/// (signed), codes of one width, on `engine` (usable here; int16 always
-/// runs on VNNI), with the bounds; `None` when a squared norm exceeds
-/// 2¹⁰⁰. `a_rows`: `a`'s [`amx::by_row`] if made already.
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
-fn approximate_panels<'p>(
+/// [`DotKernel::keep_at_most`] in a plain loop against [`f32_at_most`]
+/// (scans are rare: only rows and columns the matcher re-checks).
+fn keep_at_most_plain(values: &[f32], limit: f64, first: usize, out: &mut Vec<u32>) {
+    let threshold = f32_at_most(limit);
+    out.extend(
+        (first as u32..)
+            .zip(values)
+            .filter(|&(_, &d)| d <= threshold)
+            .map(|(c, _)| c),
+    );
+}
+
+/// The quantised pass on `a_pack` (built `unsigned` for int8) and `b_pack`
+/// (signed), codes of one width, on `engine` (which must be usable), with
+/// the bounds; `None` when a squared norm exceeds 2¹⁰⁰. `a_rows`: `a`'s
+/// [`amx::by_row`] if made already.
+fn run_pass<'p>(
     a_pack: Cow<'p, Panels>,
     b_pack: Cow<'p, Panels>,
     dim: usize,
     engine: Engine,
     a_rows: Option<&[u8]>,
+) -> Option<Approx<'p>> {
+    assert!(
+        engine.usable(),
+        "a pass on an engine that does not run here"
+    );
+    match engine {
+        // SAFETY: the engine is usable (asserted above): AVX2, FMA and
+        // AVX-VNNI were detected.
+        Engine::AvxVnni => unsafe { approximate_avx_vnni(a_pack, b_pack, dim) },
+        // SAFETY: as above: AVX-512F/BW/VL/VNNI were detected (and AMX is
+        // usable for `Engine::Amx`).
+        Engine::Vnni | Engine::Amx => unsafe {
+            approximate_avx512(a_pack, b_pack, dim, engine, a_rows)
+        },
+    }
+}
+
+/// [`approximate_panels`] on the 512-bit engines: AVX-512 VNNI micro-tiles
+/// (or AMX blocks for int8 rows AMX takes) and the fused AVX-512 tile
+/// update.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni,avx2,fma")]
+fn approximate_avx512<'p>(
+    a_pack: Cow<'p, Panels>,
+    b_pack: Cow<'p, Panels>,
+    dim: usize,
+    engine: Engine,
+    a_rows: Option<&[u8]>,
+) -> Option<Approx<'p>> {
+    approximate_panels(a_pack, b_pack, dim, engine, |pa, pb, rows, cols| {
+        // AMX only for int8 rows of the lengths it takes (`amx::fits`), else VNNI.
+        let config = match (engine, pa.codes) {
+            (Engine::Amx, Codes::I8) => amx::TileConfig::new(pa.groups),
+            _ => None,
+        };
+        match config {
+            None => {
+                pass_core::<_, Avx512>(&mut QuantTiles::<MR, NP, Zmm>::new(pa, pb), rows, cols);
+            }
+            Some(config) => {
+                let made;
+                let a_rows = match a_rows {
+                    Some(r) => r,
+                    None => {
+                        made = amx::by_row(pa);
+                        &made
+                    }
+                };
+                let loaded = config.load();
+                let mut tiles = amx::AmxTiles {
+                    a: pa,
+                    a_rows,
+                    b: pb,
+                    config: &loaded,
+                };
+                pass_core::<_, Avx512>(&mut tiles, rows, cols);
+            }
+        }
+    })
+}
+
+/// [`approximate_panels`] on AVX-VNNI: 6 × 1 micro-tiles of 8-lane
+/// halves ([`dots_avx_vnni`]) and the AVX2 f32 kernel's tile updates.
+#[target_feature(enable = "avx2,fma,avxvnni")]
+fn approximate_avx_vnni<'p>(
+    a_pack: Cow<'p, Panels>,
+    b_pack: Cow<'p, Panels>,
+    dim: usize,
+) -> Option<Approx<'p>> {
+    approximate_panels(
+        a_pack,
+        b_pack,
+        dim,
+        Engine::AvxVnni,
+        |pa, pb, rows, cols| {
+            pass_core::<_, Avx2>(&mut QuantTiles::<6, 1, Ymm>::new(pa, pb), rows, cols);
+        },
+    )
+}
+
+/// Micro-tile of the AVX-512 VNNI pass: 8 rows × 2 panels = 16
+/// accumulators, as in the f32 kernel.
+const MR: usize = 8;
+const NP: usize = 2;
+
+/// The quantised pass on `pa` (built `unsigned` for int8) and `pb`
+/// (signed): `pass` fills the tops, then the bounds; `None` when a squared
+/// norm exceeds 2¹⁰⁰. Inlined into each engine's compiled copy.
+#[inline(always)]
+fn approximate_panels<'p>(
+    a_pack: Cow<'p, Panels>,
+    b_pack: Cow<'p, Panels>,
+    dim: usize,
+    engine: Engine,
+    pass: impl FnOnce(&Panels, &Panels, &mut [RowTop], &mut ColTops),
 ) -> Option<Approx<'p>> {
     let (pa, pb) = (a_pack.as_ref(), b_pack.as_ref());
     let (max_deq_a, max_err_a) = (pa.max_deq, pa.max_err);
@@ -784,34 +1193,7 @@ fn approximate_panels<'p>(
     let mut rows = vec![EMPTY_ROW; pa.rows];
     let mut cols = ColTops::new(pb.rows);
     assert_eq!(pa.codes, pb.codes, "one code width");
-    // AMX only for int8 rows of the lengths it takes (`amx::fits`), else VNNI.
-    let config = match (engine, pa.codes) {
-        (Engine::Amx, Codes::I8) => amx::TileConfig::new(pa.groups),
-        _ => None,
-    };
-    match config {
-        None => {
-            pass_core::<_, Avx512>(&mut QuantTiles { a: pa, b: pb }, &mut rows, &mut cols);
-        }
-        Some(config) => {
-            let made;
-            let a_rows = match a_rows {
-                Some(r) => r,
-                None => {
-                    made = amx::by_row(pa);
-                    &made
-                }
-            };
-            let loaded = config.load();
-            let mut tiles = amx::AmxTiles {
-                a: pa,
-                a_rows,
-                b: pb,
-                config: &loaded,
-            };
-            pass_core::<_, Avx512>(&mut tiles, &mut rows, &mut cols);
-        }
-    }
+    pass(pa, pb, &mut rows, &mut cols);
     // Rounding: in f32 terms, plus head room for subnormal results. int16
     // dot products beyond 2²⁴ round once more, in their conversion to f32:
     // `|fl(D) − D| ≤ u |D|`, and `step_a · step_b · |D| = |ã · b̃| ≤ |ã| |b̃|`,
@@ -859,6 +1241,7 @@ fn approximate_panels<'p>(
         scan: Some(RowScan {
             a: a_pack,
             b: b_pack,
+            engine,
         }),
     })
 }
@@ -899,16 +1282,27 @@ mod tests {
         (step, codes)
     }
 
-    /// The packings of `a` and `b` for `width`, as the pass makes them.
-    fn packings(a: &[f32], b: &[f32], dim: usize, width: Codes) -> (Panels, Panels) {
-        let unsigned = width == Codes::I8;
-        // SAFETY: the callers checked AVX-512F/BW/VL/VNNI (`available`).
-        unsafe {
-            (
-                Panels::new(a, dim, unsigned, width),
-                Panels::new(b, dim, false, width),
-            )
+    /// The two micro-tile kernels (AVX-512 VNNI and AVX-VNNI) where this
+    /// CPU runs them (AMX is compared with VNNI on its own).
+    fn engines() -> Vec<Engine> {
+        let usable: Vec<Engine> = [Engine::Vnni, Engine::AvxVnni]
+            .into_iter()
+            .filter(|e| e.usable())
+            .collect();
+        if !usable.contains(&Engine::AvxVnni) {
+            eprintln!("note: AVX-VNNI is missing here: its pass is not tested");
         }
+        usable
+    }
+
+    /// The packings of `a` and `b` for `width`, as the pass on `engine`
+    /// makes them.
+    fn packings(a: &[f32], b: &[f32], dim: usize, width: Codes, e: Engine) -> (Panels, Panels) {
+        let unsigned = width == Codes::I8;
+        (
+            Panels::new(a, dim, unsigned, width, e),
+            Panels::new(b, dim, false, width, e),
+        )
     }
 
     /// The int16 code range: the largest products of a row stay below 2³¹,
@@ -929,10 +1323,17 @@ mod tests {
         row.iter().fold(0.0f32, |n, &x| x.mul_add(x, n))
     }
 
-    /// Every tile of the int8 pass, as the full `rows_a × panels · NB`
-    /// matrix of approximate squared distances.
-    fn all_tiles(pa: &Panels, pb: &Panels) -> Vec<Vec<f32>> {
-        collect_tiles(&mut QuantTiles { a: pa, b: pb })
+    /// Every tile of the quantised pass on `engine`'s micro-tiles (usable
+    /// here), as the full `rows_a × panels · NB` matrix of approximate
+    /// squared distances.
+    fn all_tiles(pa: &Panels, pb: &Panels, engine: Engine) -> Vec<Vec<f32>> {
+        assert!(engine.usable(), "{engine:?}");
+        match engine {
+            Engine::AvxVnni => collect_tiles(&mut QuantTiles::<6, 1, Ymm>::new(pa, pb)),
+            Engine::Vnni | Engine::Amx => {
+                collect_tiles(&mut QuantTiles::<MR, NP, Zmm>::new(pa, pb))
+            }
+        }
     }
 
     /// The full matrix of approximate squared distances that `tiles`
@@ -954,19 +1355,16 @@ mod tests {
         out
     }
 
-    /// The packing and the VNNI tiles give, bit for bit, the plain
-    /// quantisation's dot products (in i64, so an i32 overflow would show)
-    /// put through [`distance_from_dot`], for both code widths; padding
-    /// columns are +∞.
+    /// The packing and the tiles of each engine (its quantiser and its
+    /// micro-tiles) give, bit for bit, the plain quantisation's dot products
+    /// (in i64, so an i32 overflow would show) put through
+    /// [`distance_from_dot`], for both code widths; padding columns are +∞.
     #[test]
     fn quantised_tiles_equal_the_plain_quantised_distances() {
-        if !available() {
-            return;
-        }
-        for width in WIDTHS {
+        for (engine, width) in engines().into_iter().flat_map(|e| WIDTHS.map(|w| (e, w))) {
             for (name, dim, a, b) in adversarial() {
-                let (pa, pb) = packings(&a, &b, dim, width);
-                let tiles = all_tiles(&pa, &pb);
+                let (pa, pb) = packings(&a, &b, dim, width, engine);
+                let tiles = all_tiles(&pa, &pb, engine);
                 let qa: Vec<_> = a.chunks_exact(dim).map(|x| quantise(x, width)).collect();
                 let qb: Vec<_> = b.chunks_exact(dim).map(|y| quantise(y, width)).collect();
                 for (i, (x, (sa, ca))) in a.chunks_exact(dim).zip(&qa).enumerate() {
@@ -975,7 +1373,7 @@ mod tests {
                         let dot = i32::try_from(dot).expect("within i32");
                         let (na, nb) = (fma_norm_sq(x), fma_norm_sq(y));
                         let want = distance_from_dot(dot, *sa, na, -2.0 * sb, nb);
-                        let at = format!("{width:?} {name} ({i}, {j})");
+                        let at = format!("{engine:?} {width:?} {name} ({i}, {j})");
                         assert_eq!(tiles[i][j].to_bits(), want.to_bits(), "{at}");
                     }
                     for j in b.len() / dim..pb.panels * NB {
@@ -1033,8 +1431,8 @@ mod tests {
             return;
         }
         for (name, dim, a, b) in amx_cases() {
-            let (pa, pb) = packings(&a, &b, dim, Codes::I8);
-            let (vnni, amx) = (all_tiles(&pa, &pb), all_tiles_amx(&pa, &pb));
+            let (pa, pb) = packings(&a, &b, dim, Codes::I8, Engine::Amx);
+            let (vnni, amx) = (all_tiles(&pa, &pb, Engine::Vnni), all_tiles_amx(&pa, &pb));
             for (i, (v, m)) in vnni.iter().zip(&amx).enumerate() {
                 for (j, (x, y)) in v.iter().zip(m).enumerate() {
                     assert_eq!(x.to_bits(), y.to_bits(), "{name} ({i}, {j})");
@@ -1047,11 +1445,11 @@ mod tests {
     /// past `dim` and past the rows, up to whole tiles of rows.
     #[test]
     fn by_row_holds_the_plain_codes() {
-        if !available() {
+        let Some(engine) = Engine::best() else {
             return;
-        }
+        };
         for (name, dim, a, _) in amx_cases() {
-            let (pa, _) = packings(&a, &a, dim, Codes::I8);
+            let (pa, _) = packings(&a, &a, dim, Codes::I8, engine);
             let rows = amx::by_row(&pa);
             let k = dim.div_ceil(GROUP) * GROUP;
             assert_eq!(rows.len(), (a.len() / dim).div_ceil(TR) * TR * k, "{name}");
@@ -1065,6 +1463,22 @@ mod tests {
         }
     }
 
+    /// Two passes gave the same tops and bounds, bit for bit.
+    fn assert_same_pass(v: &Approx, m: &Approx, name: &str) {
+        assert_eq!(v.rows.len(), m.rows.len(), "{name}");
+        for (x, y) in v.rows.iter().zip(&m.rows) {
+            assert_eq!(x.index, y.index, "{name}");
+            let bits = |t: &crate::kernel::RowTop| t.value_sq.map(f32::to_bits);
+            assert_eq!(bits(x), bits(y), "{name}");
+        }
+        assert_eq!(v.cols.index, m.cols.index, "{name}");
+        let bits = |c: &[f32]| c.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&v.cols.first_sq), bits(&m.cols.first_sq), "{name}");
+        assert_eq!(bits(&v.cols.second_sq), bits(&m.cols.second_sq), "{name}");
+        assert_eq!(v.row_bound_sq, m.row_bound_sq, "{name}");
+        assert_eq!(v.col_bound_sq, m.col_bound_sq, "{name}");
+    }
+
     /// The whole pass on AMX gives the VNNI pass's tops and bounds.
     #[test]
     fn amx_pass_equals_the_vnni_pass() {
@@ -1075,17 +1489,79 @@ mod tests {
         for (name, dim, a, b) in amx_cases() {
             let v = approximate_with(&a, &b, dim, Codes::I8, Engine::Vnni).expect("in range");
             let m = approximate_with(&a, &b, dim, Codes::I8, Engine::Amx).expect("in range");
-            for (x, y) in v.rows.iter().zip(&m.rows) {
-                assert_eq!(x.index, y.index, "{name}");
-                let bits = |t: &crate::kernel::RowTop| t.value_sq.map(f32::to_bits);
-                assert_eq!(bits(x), bits(y), "{name}");
+            assert_same_pass(&v, &m, &name);
+        }
+    }
+
+    /// The whole pass on AVX-VNNI (its quantiser, micro-tiles and the AVX2
+    /// tile updates) gives the AVX-512 VNNI pass's tops and bounds, for
+    /// both code widths, on every shape of `amx_cases` (partial micro-tiles
+    /// and tiles of rows and columns).
+    #[test]
+    fn avx_vnni_pass_equals_the_avx512_pass() {
+        if !(Engine::Vnni.usable() && Engine::AvxVnni.usable()) {
+            eprintln!("note: AVX-512 VNNI or AVX-VNNI missing: passes not compared");
+            return;
+        }
+        for width in WIDTHS {
+            for (name, dim, a, b) in amx_cases() {
+                let v = approximate_with(&a, &b, dim, width, Engine::Vnni).expect("in range");
+                let y = approximate_with(&a, &b, dim, width, Engine::AvxVnni).expect("in range");
+                assert_same_pass(&v, &y, &format!("{width:?} {name}"));
             }
-            assert_eq!(v.cols.index, m.cols.index, "{name}");
-            let bits = |c: &[f32]| c.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&v.cols.first_sq), bits(&m.cols.first_sq), "{name}");
-            assert_eq!(bits(&v.cols.second_sq), bits(&m.cols.second_sq), "{name}");
-            assert_eq!(v.row_bound_sq, m.row_bound_sq, "{name}");
-            assert_eq!(v.col_bound_sq, m.col_bound_sq, "{name}");
+        }
+    }
+
+    /// The plain-Rust quantiser (as run on AVX-VNNI, and uncompiled for any
+    /// CPU) gives the AVX-512 quantiser's packing bit for bit: codes,
+    /// accumulator starts, steps, scales, squared norms and bounds, padding
+    /// included.
+    #[test]
+    fn lane_quantiser_equals_the_avx512_one() {
+        if !Engine::Vnni.usable() {
+            return;
+        }
+        let same = |x: &Panels, y: &Panels, at: &str| {
+            assert_eq!(x.data, y.data, "{at}");
+            assert_eq!(x.init, y.init, "{at}");
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&x.step), bits(&y.step), "{at}");
+            assert_eq!(bits(&x.scale), bits(&y.scale), "{at}");
+            assert_eq!(bits(&x.norm_sq), bits(&y.norm_sq), "{at}");
+            assert_eq!((&x.norm, &x.err), (&y.norm, &y.err), "{at}");
+            assert_eq!(
+                (x.max_norm, x.max_err, x.max_deq),
+                (y.max_norm, y.max_err, y.max_deq),
+                "{at}"
+            );
+            assert_eq!((x.rows, x.panels, x.groups), (y.rows, y.panels, y.groups));
+        };
+        for (width, (name, dim, a, _)) in width_cases() {
+            for unsigned in [false, width == Codes::I8] {
+                let at = format!("{width:?} {name} unsigned {unsigned}");
+                let wide = Panels::new(&a, dim, unsigned, width, Engine::Vnni);
+                same(&wide, &Panels::new_lanes(&a, dim, unsigned, width), &at);
+                if Engine::AvxVnni.usable() {
+                    let avx2 = Panels::new(&a, dim, unsigned, width, Engine::AvxVnni);
+                    same(&wide, &avx2, &at);
+                }
+            }
+        }
+    }
+
+    /// Prepared sets give the plain pass's tops and bounds on every engine,
+    /// for both code widths.
+    #[test]
+    fn prepared_passes_equal_the_plain_ones() {
+        let engines = Engine::ALL.into_iter().filter(|e| e.usable());
+        for (engine, width) in engines.flat_map(|e| WIDTHS.map(|w| (e, w))) {
+            for (name, dim, a, b) in amx_cases() {
+                let pa = Prepared::new(&a, dim, width).expect("in range");
+                let pb = Prepared::new(&b, dim, width).expect("in range");
+                let p = approximate_prepared_with(&pa, &pb, dim, engine).expect("same codes");
+                let v = approximate_with(&a, &b, dim, width, engine).expect("in range");
+                assert_same_pass(&p, &v, &format!("{engine:?} {width:?} {name}"));
+            }
         }
     }
 
@@ -1095,15 +1571,17 @@ mod tests {
     /// is (int8 has none).
     #[test]
     fn scans_recompute_the_tile_values() {
-        if !available() {
-            return;
-        }
-        for (width, (name, dim, a, b)) in width_cases() {
-            let (pa, pb) = packings(&a, &b, dim, width);
-            let tiles = all_tiles(&pa, &pb);
+        let cases = engines()
+            .into_iter()
+            .flat_map(|e| width_cases().map(move |c| (e, c)));
+        for (engine, (width, (name, dim, a, b))) in cases {
+            let name = format!("{engine:?} {width:?} {name}");
+            let (pa, pb) = packings(&a, &b, dim, width, engine);
+            let tiles = all_tiles(&pa, &pb, engine);
             let scan = RowScan {
                 a: Cow::Borrowed(&pa),
                 b: Cow::Borrowed(&pb),
+                engine,
             };
             let limits = |values: &[f32]| {
                 let mut sorted = values.to_vec();
@@ -1121,7 +1599,7 @@ mod tests {
                 assert!(scan.column_candidates(0, f64::INFINITY).is_none());
                 continue;
             }
-            let swapped = all_tiles(&pb, &pa);
+            let swapped = all_tiles(&pb, &pa, engine);
             for (j, column) in swapped.iter().enumerate() {
                 let real = (a.len() / dim) as u32;
                 for limit in limits(column) {
@@ -1140,14 +1618,14 @@ mod tests {
     /// of the exact order statistics.
     #[test]
     fn quantised_bounds_hold_on_adversarial_inputs() {
-        if !available() {
-            return;
-        }
-        for (width, (name, dim, a, b)) in width_cases() {
-            let name = format!("{width:?} {name}");
-            let approx = approximate(&a, &b, dim, width).expect("in range");
-            let (pa, pb) = packings(&a, &b, dim, width);
-            let tiles = all_tiles(&pa, &pb);
+        let cases = engines()
+            .into_iter()
+            .flat_map(|e| width_cases().map(move |c| (e, c)));
+        for (engine, (width, (name, dim, a, b))) in cases {
+            let name = format!("{engine:?} {width:?} {name}");
+            let approx = approximate_with(&a, &b, dim, width, engine).expect("in range");
+            let (pa, pb) = packings(&a, &b, dim, width, engine);
+            let tiles = all_tiles(&pa, &pb, engine);
             let (rows_a, rows_b) = (a.len() / dim, b.len() / dim);
             let exact: Vec<Vec<f64>> = a
                 .chunks_exact(dim)
@@ -1158,7 +1636,7 @@ mod tests {
                 })
                 .collect();
             // int16 column scans compute the values with the sets swapped.
-            let swapped = (width == Codes::I16).then(|| all_tiles(&pb, &pa));
+            let swapped = (width == Codes::I16).then(|| all_tiles(&pb, &pa, engine));
             for i in 0..rows_a {
                 for j in 0..rows_b {
                     let err = (f64::from(tiles[i][j]) - exact[i][j]).abs();
@@ -1202,9 +1680,6 @@ mod tests {
     /// times finer).
     #[test]
     fn quantised_bounds_are_small_for_unit_descriptors() {
-        if !available() {
-            return;
-        }
         let mut rng = Pcg64::seed_from_u64(9);
         let mut unit = |n: usize| -> Vec<f32> {
             let mut v: Vec<f32> = (0..n * 32).map(|_| uniform(&mut rng)).collect();
@@ -1215,20 +1690,22 @@ mod tests {
             v
         };
         let (a, b) = (unit(100), unit(120));
-        let worst = |width| {
-            let approx = approximate(&a, &b, 32, width).expect("in range");
-            approx
-                .row_bound_sq
-                .iter()
-                .chain(&approx.col_bound_sq)
-                .fold(0.0f64, |m: f64, &x| m.max(x))
-        };
-        let (int8, int16) = (worst(Codes::I8), worst(Codes::I16));
-        assert!(int8 > 0.0 && int8 < 0.05, "{int8}");
-        assert!(
-            int16 > 0.0 && int16 < 1e-3 && int16 * 32.0 < int8,
-            "{int16}"
-        );
+        for engine in engines() {
+            let worst = |width| {
+                let approx = approximate_with(&a, &b, 32, width, engine).expect("in range");
+                approx
+                    .row_bound_sq
+                    .iter()
+                    .chain(&approx.col_bound_sq)
+                    .fold(0.0f64, |m: f64, &x| m.max(x))
+            };
+            let (int8, int16) = (worst(Codes::I8), worst(Codes::I16));
+            assert!(int8 > 0.0 && int8 < 0.05, "{int8}");
+            assert!(
+                int16 > 0.0 && int16 < 1e-3 && int16 * 32.0 < int8,
+                "{int16}"
+            );
+        }
     }
 
     /// The vector filter of the scans keeps exactly the values a plain f64
@@ -1237,8 +1714,10 @@ mod tests {
     /// are not whole vectors.
     #[test]
     fn scan_filter_keeps_what_a_plain_comparison_keeps() {
-        if !available() {
-            return;
+        type Filter = fn(&[f32], f64, usize, &mut Vec<u32>);
+        let mut filters: Vec<(&str, Filter)> = vec![("plain", Ymm::keep_at_most)];
+        if Engine::Vnni.usable() {
+            filters.push(("avx512", Zmm::keep_at_most));
         }
         let mut rng = Pcg64::seed_from_u64(41);
         for len in [0usize, 1, 15, 16, 17, 40, 128] {
@@ -1259,18 +1738,20 @@ mod tests {
                 let v = f64::from(v);
                 limits.extend([v, v + 1e-12, v - 1e-12, v * (1.0 + 1e-9), v * (1.0 - 1e-9)]);
             }
-            for limit in limits {
+            for (limit, (name, keep)) in limits
+                .into_iter()
+                .flat_map(|l| filters.iter().map(move |f| (l, f)))
+            {
                 let first = 37 * len;
                 let mut got = vec![7u32];
-                // SAFETY: the test returns above where AVX-512 is missing.
-                unsafe { keep_at_most(&values, limit, first, &mut got) };
+                keep(&values, limit, first, &mut got);
                 let mut want = vec![7u32];
                 want.extend(
                     (0..len)
                         .filter(|&c| f64::from(values[c]) <= limit)
                         .map(|c| (first + c) as u32),
                 );
-                assert_eq!(got, want, "len {len}, limit {limit:e}");
+                assert_eq!(got, want, "{name}: len {len}, limit {limit:e}");
             }
         }
     }
@@ -1289,10 +1770,14 @@ mod tests {
     /// the instructions are there.
     #[test]
     fn quantised_passes_decline_what_they_cannot_bound() {
+        let ordinary = vec![0.5f32; 4 * 32];
+        for (engine, width) in Engine::ALL.into_iter().flat_map(|e| WIDTHS.map(|w| (e, w))) {
+            let run = approximate_with(&ordinary, &ordinary, 32, width, engine);
+            assert_eq!(run.is_some(), engine.usable(), "{engine:?}");
+        }
         for width in WIDTHS {
-            let ordinary = vec![0.5f32; 4 * 32];
             let pass = |a: &[f32], b: &[f32], dim| approximate(a, b, dim, width).is_some();
-            assert_eq!(pass(&ordinary, &ordinary, 32), available());
+            assert_eq!(pass(&ordinary, &ordinary, 32), Engine::best().is_some());
             let wide = vec![0.5f32; 2 * (MAX_DIM + 1)];
             assert!(!pass(&wide, &wide, MAX_DIM + 1));
             // Squared norms of 32e32 > 2^100.

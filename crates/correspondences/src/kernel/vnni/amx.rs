@@ -71,7 +71,7 @@ pub(crate) fn usable() -> bool {
 /// checked against plain integer sums.
 fn probe() -> bool {
     use std::arch::x86_64::{__cpuid, __cpuid_count, _xgetbv};
-    if !super::available() || !cfg!(target_os = "linux") {
+    if !super::avx512_vnni() || !cfg!(target_os = "linux") {
         return false;
     }
     let max_leaf = __cpuid(0).eax;
@@ -450,7 +450,7 @@ impl Tiles for AmxTiles<'_> {
             }
         }
         // SAFETY: `AmxTiles` is only built where AMX is usable, which
-        // requires AVX-512F (`super::available`).
+        // requires AVX-512F (`super::avx512_vnni`).
         unsafe { finish(a, b, r0, live, p0, np, buf) };
     }
 }
