@@ -9,10 +9,10 @@
 //! with exact distances, so the final result equals the naive reference.
 //! Two sources of distances share the tiles and updates below
 //! ([`pass_core`] over a [`Tiles`]): the quantised passes of [`vnni`]
-//! (int16 codes on AVX-512 VNNI, the default; int8 codes on VNNI or AMX
-//! tiles where the process can use them; bounds from the quantisation
-//! errors) where the CPU has them, and the f32 kernel otherwise (bound
-//! [`error_bound_sq`], rounding only).
+//! (int16 codes, the default, or int8 codes, on AVX-512 VNNI, on AVX-VNNI
+//! where AVX-512 is missing, int8 on AMX tiles where the process can use
+//! them; bounds from the quantisation errors) where the CPU has them, and
+//! the f32 kernel otherwise (bound [`error_bound_sq`], rounding only).
 //!
 //! Layout: `b` is packed into panels of `NB = 16` rows stored `[k][16]` and
 //! scaled by −2, with `|b|²` as the accumulators' start, so a dot product

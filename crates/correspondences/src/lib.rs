@@ -13,10 +13,11 @@
 //!   than two candidates). The chapter does not say how it matched; these
 //!   rules are the spec's. [`match_descriptors_naive`] is the exact reference
 //!   the fast path is tested against. The fast path's first pass
-//!   ([`FirstPass`]) runs on 16-bit quantised descriptors (AVX-512 VNNI;
-//!   the default), on 8-bit ones (Intel AMX tiles or AVX-512 VNNI) or in
-//!   f32 (AVX-512, AVX2+FMA or portable, chosen at run time, and where the
-//!   CPU lacks VNNI), with exact re-checks of every close decision;
+//!   ([`FirstPass`]) runs on 16-bit quantised descriptors (AVX-512 VNNI,
+//!   or AVX-VNNI on CPUs without AVX-512; the default), on 8-bit ones
+//!   (Intel AMX tiles, AVX-512 VNNI or AVX-VNNI) or in f32 (AVX-512,
+//!   AVX2+FMA or portable, chosen at run time, and where the CPU lacks
+//!   VNNI), with exact re-checks of every close decision;
 //!   for one image matched against many, [`PreparedDescriptors`] prepares
 //!   it once and [`match_prepared`] gives the same matches.
 //! * Storage: [`CorrespondenceStore`] keeps the matches of a pair list in

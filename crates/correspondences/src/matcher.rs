@@ -110,8 +110,8 @@ pub enum FirstPass {
     /// about 1e-6 on unit rows: almost no decision needs a re-check. What
     /// the quantised passes fall back to where the CPU lacks VNNI.
     F32,
-    /// int8 codes multiplied with AMX or AVX-512 VNNI where the CPU has
-    /// them (else f32), error bound about 0.02 on unit rows. Fastest where
+    /// int8 codes multiplied with AMX, AVX-512 VNNI or AVX-VNNI where the
+    /// CPU has them (else f32), error bound about 0.02 on unit rows. Fastest where
     /// nearest neighbours are well separated (random rows: 500 × 500 in
     /// about half the f32 time), but on SURF descriptors of real or
     /// rendered images most rows have several columns within the bound and
@@ -385,10 +385,11 @@ pub fn match_descriptors_naive(
 /// * `distance` is the exact distance (see [`exact_distance_sq`]).
 ///
 /// The fast path computes approximate `|a|² + |b|² − 2 a·b` in one blocked
-/// pass that keeps every row's top two and every column's: on 8-bit
-/// quantised descriptors with AMX or AVX-512 VNNI when the CPU has it (error bound
-/// per row and column from the quantisation errors, about 0.02 on unit 32-d
-/// rows), else in f32 (AVX-512, AVX2+FMA or portable, picked at run time;
+/// pass that keeps every row's top two and every column's: on quantised
+/// descriptors (16-bit for the default [`FirstPass::Int16`], or 8-bit) with
+/// AVX-512 VNNI, AMX or AVX-VNNI when the CPU has them (error bound per row
+/// and column from the quantisation errors, about 5e-4 (int16) or 0.02
+/// (int8) on unit 32-d rows), else in f32 (AVX-512, AVX2+FMA or portable, picked at run time;
 /// bound about 1e-5). It then re-decides with exact distances every choice
 /// whose margin is below the bound, so it returns exactly the naive result.
 /// Exact distances are computed only where needed: for the distance of a
@@ -480,7 +481,7 @@ impl<'a> PreparedDescriptors<'a> {
 
     /// Whether matches of this set take a quantised pass (prepared for
     /// [`FirstPass::Int8`] or [`FirstPass::Int16`], this CPU has AVX-512
-    /// VNNI and the values are in range); otherwise they take the f32
+    /// VNNI or AVX-VNNI and the values are in range); otherwise they take the f32
     /// kernels, with the same results.
     pub fn is_quantised(&self) -> bool {
         self.whole.is_quantised()

@@ -1,4 +1,5 @@
-//! The quantised first passes (AVX-512 VNNI): the same tiles, lanes and
+//! The quantised first passes (AVX-512 VNNI, AMX or AVX-VNNI, see
+//! [`Engine`]): the same tiles, lanes and
 //! top-k updates as the f32 kernel ([`super::pass_core`]), but the dot
 //! products are taken between quantised descriptors: 8-bit codes with
 //! `vpdpbusd` (64 multiply-adds of u8 × i8 per instruction, four times the
@@ -10,8 +11,8 @@
 //! 127` and `code_k = round(x_k / step)` in [−127, 127], so the dequantised
 //! `x̃ = step · code` differs from `x` by `δ = x − x̃`. Both sets are packed
 //! 16 rows to a panel, `[panel][group of 4 dims][row][4 codes]`
-//! ([`Panels`], built with one gather per dimension so every per-row
-//! quantity is a lane): `b`'s panels are the 64-byte vectors `vpdpbusd`
+//! ([`Panels`], built 16 rows at a time so every per-row quantity is a
+//! lane): `b`'s panels are the 64-byte vectors `vpdpbusd`
 //! multiplies, `a`'s rows are read four bytes at a time and broadcast. The
 //! codes of `a` are stored offset by 128 as u8 (`vpdpbusd` wants one
 //! unsigned side), and each column's accumulator starts at
@@ -22,6 +23,19 @@
 //! squared norms of the original rows. Micro-tiles of 8 rows × 2 panels (16
 //! accumulators) as in the f32 kernel: per 16 distances, 8 `vpdpbusd` for
 //! 32-d rows instead of 32 FMAs, then 4 operations to convert.
+//!
+//! AVX-VNNI (Intel client CPUs since Alder Lake, which have AVX2 and FMA
+//! and the 256-bit VEX `vpdpbusd` / `vpdpwssd` but no AVX-512): the same
+//! codes and layout, each 64-byte group vector read as two 32-byte halves
+//! (rows 0–7 and 8–15 of a panel); micro-tiles of 6 rows × 1 panel = 12
+//! accumulators of 8 lanes (of 16 registers, as in the AVX2 f32 kernel;
+//! int16 for 32-d rows: 16 `vpdpwssd` per 8 distances where the f32 kernel
+//! needs 32 FMAs), and the AVX2 f32 kernel's tile updates and reduction.
+//! The packing comes from a plain-Rust copy of the AVX-512 quantiser
+//! ([`Panels::new_lanes`], the same operations in the same order, so the
+//! same bits), the scans' filter is a plain loop. Every integer and every
+//! f32 step after it is the AVX-512 pass's, so the values, tops and bounds
+//! are too (tested bit for bit), and the bound analysis below is shared.
 //!
 //! Error bound (what makes the matcher's re-check exact): since
 //! `a·b − ã·b̃ = δa·b + ã·δb`, Cauchy–Schwarz gives
@@ -48,13 +62,14 @@
 //! ([`RowScan::column_candidates`]: the codes are symmetric, so `b`'s row
 //! can take `a`'s place).
 //!
-//! x86-64 only. Used only when the CPU has AVX-512F/BW/VL/VNNI,
-//! `dim ≤ MAX_DIM` and every squared norm is at most 2¹⁰⁰ (so no f32
-//! operation can overflow); otherwise the f32 kernels run. Where the
-//! process can use Intel AMX ([`amx`]), the same integers come from tile
-//! multiplications instead ([`Engine`]); row scans stay on VNNI. Packings
-//! can be made once per set ([`Prepared`]) for matching one image against
-//! many.
+//! x86-64 only. Used only when the CPU has AVX-512F/BW/VL/VNNI or AVX2,
+//! FMA and AVX-VNNI (chosen at run time, AVX-512 first), `dim ≤ MAX_DIM`
+//! and every squared norm is at most 2¹⁰⁰ (so no f32 operation can
+//! overflow); otherwise the f32 kernels run. Where the process can use
+//! Intel AMX ([`amx`]), the same int8 integers come from tile
+//! multiplications instead; row scans stay on AVX-512 VNNI. Packings can be
+//! made once per set ([`Prepared`]) for matching one image against many;
+//! they are the same on every engine.
 
 use std::borrow::Cow;
 
@@ -128,8 +143,9 @@ const TINY: f64 = 1.401298464324817e-45;
 /// One set of descriptors quantised row by row and packed in panels of `NB`
 /// rows, `[panel][group][c][4 bytes]`: one 64-byte vector per group of four
 /// (int8) or two (int16) dimensions holds the codes of the panel's 16 rows,
-/// the layout `vpdpbusd` / `vpdpwssd` reads for `b` (and, four bytes at a
-/// time, for `a`). Per-row values are padded to whole panels.
+/// the layout `vpdpbusd` / `vpdpwssd` reads for `b` (AVX-VNNI: as two
+/// halves; and, four bytes at a time, for `a`). Per-row values are padded
+/// to whole panels.
 #[derive(Clone)]
 pub(crate) struct Panels {
     /// The codes (little-endian), zero past `dim` and past the rows; int8
@@ -361,22 +377,33 @@ impl Panels {
     }
 
     /// [`Panels::new_lanes`] compiled for AVX2 + FMA (the compiler turns
-    /// its 16-element loops into pairs of 8-lane operations).
+    /// its 16-element loops into pairs of 8-lane operations), transposing
+    /// with [`transpose_avx2`].
     #[target_feature(enable = "avx2,fma")]
     fn new_avx2(data: &[f32], dim: usize, unsigned: bool, codes: Codes) -> Self {
-        Self::new_lanes(data, dim, unsigned, codes)
+        // The closure inherits this function's target features.
+        Self::new_lanes(data, dim, unsigned, codes, |src, dim, column| {
+            transpose_avx2(src, dim, column);
+        })
     }
 
     /// The AVX-512 quantiser ([`Panels::new_avx512`]) in plain Rust, lane
     /// `c` of each of its registers an element of a 16-element array: the
-    /// 16 rows of a panel are transposed to `[k][c]` (zero past the rows,
-    /// as the masked gathers give), then every step is the same operation
+    /// 16 rows of a panel are transposed to `[k][c]` by `transpose` (as
+    /// [`transpose_plain`] does; zero past the rows, as the masked gathers
+    /// give), then every step is the same operation
     /// in the same order (the same products, FMAs, roundings to nearest
     /// even, clamps and f64 square roots, each correctly rounded), so the
     /// packing is the same, bit for bit, and the bounds hold for the same
     /// reasons (see there).
     #[inline(always)]
-    fn new_lanes(data: &[f32], dim: usize, unsigned: bool, codes: Codes) -> Self {
+    fn new_lanes(
+        data: &[f32],
+        dim: usize,
+        unsigned: bool,
+        codes: Codes,
+        transpose: impl Fn(&[f32], usize, &mut [[f32; NB]]),
+    ) -> Self {
         let mut out = Self::zeroed(data, dim, unsigned, codes);
         let groups = out.groups;
         let per_group = codes.per_group();
@@ -393,18 +420,18 @@ impl Panels {
         };
         let err_roots = |sum: f32| roots(sum).mul_add(1.0 + 2.0 * UNIT, (dim as f64).sqrt() * TINY);
         let mut column = vec![[0.0f32; NB]; dim];
-        let (mut max_norm, mut max_err, mut max_deq) = (0.0f64, 0.0f64, 0.0f64);
+        // Per-lane maxima (`vmaxpd`, no NaN handling: the values are finite).
+        let (mut max_norm, mut max_err, mut max_deq) = ([0.0f64; NB], [0.0f64; NB], [0.0f64; NB]);
+        let up = |m: &mut f64, x: f64| *m = if *m < x { x } else { *m };
         for (p, src) in data.chunks(NB * dim).enumerate() {
             let live = src.len() / dim;
-            for (k, v) in column.iter_mut().enumerate() {
-                for c in 0..NB {
-                    v[c] = if c < live { src[c * dim + k] } else { 0.0 };
-                }
-            }
+            transpose(src, dim, &mut column);
+            // `vmaxps` (no NaN handling: the values are finite).
             let mut max = [0.0f32; NB];
             for v in &column {
                 for c in 0..NB {
-                    max[c] = max[c].max(v[c].abs());
+                    let x = v[c].abs();
+                    max[c] = if max[c] < x { x } else { max[c] };
                 }
             }
             let step: [f32; NB] =
@@ -419,12 +446,13 @@ impl Panels {
                         // as the AVX-512 conversion and integer clamp (|v · inv|
                         // stays far below 2³¹).
                         let code = (v[c] * inv[c]).round_ties_even().clamp(lo, hi);
-                        sum[c] = sum[c].wrapping_add(code as i32);
+                        let int = small_int(code);
+                        sum[c] = sum[c].wrapping_add(int);
                         n[c] = v[c].mul_add(v[c], n[c]);
                         // x − code · step, rounded once.
                         let err = (-code).mul_add(step[c], v[c]);
                         e[c] = err.mul_add(err, e[c]);
-                        word[c] |= (code as i32 as u32 & field) << (bits * t);
+                        word[c] |= (int as u32 & field) << (bits * t);
                     }
                 }
                 let at = (p * groups + g) * NB * GROUP;
@@ -433,27 +461,104 @@ impl Panels {
                         .copy_from_slice(&(w ^ flip).to_le_bytes());
                 }
             }
+            let norm: [f64; NB] = std::array::from_fn(|c| roots(n[c]));
+            let err: [f64; NB] = std::array::from_fn(|c| err_roots(e[c]));
             for c in 0..NB {
-                let at = p * NB + c;
-                out.init[at] = sum[c].wrapping_mul(offset);
-                out.scale[at] = step[c] * -2.0;
-                if c < live {
-                    out.step[at] = step[c];
-                    out.norm_sq[at] = n[c];
-                }
-                let (norm, err) = (roots(n[c]), err_roots(e[c]));
-                max_norm = max_norm.max(norm);
-                max_err = max_err.max(err);
-                max_deq = max_deq.max(norm + err);
-                out.norm[at] = norm;
-                out.err[at] = err;
+                up(&mut max_norm[c], norm[c]);
+                up(&mut max_err[c], err[c]);
+                up(&mut max_deq[c], norm[c] + err[c]);
+                out.init[p * NB + c] = sum[c].wrapping_mul(offset);
+                out.scale[p * NB + c] = step[c] * -2.0;
             }
+            let lanes = p * NB..(p + 1) * NB;
+            out.norm[lanes.clone()].copy_from_slice(&norm);
+            out.err[lanes].copy_from_slice(&err);
+            out.step[p * NB..p * NB + live].copy_from_slice(&step[..live]);
+            out.norm_sq[p * NB..p * NB + live].copy_from_slice(&n[..live]);
         }
-        out.max_norm = max_norm;
-        out.max_err = max_err;
-        out.max_deq = max_deq;
+        let top = |m: [f64; NB]| m.into_iter().fold(0.0, |t: f64, x| t.max(x));
+        out.max_norm = top(max_norm);
+        out.max_err = top(max_err);
+        out.max_deq = top(max_deq);
         out
     }
+}
+
+/// Writes the `live ≤ 16` rows of `src` (`dim` values each) transposed
+/// into `column` (`[k][c]`, zero past the rows).
+#[inline(always)]
+fn transpose_plain(src: &[f32], dim: usize, column: &mut [[f32; NB]]) {
+    if src.len() < NB * dim {
+        column.iter_mut().for_each(|v| v.fill(0.0));
+    }
+    for (c, row) in src.chunks_exact(dim).enumerate() {
+        for (v, &x) in column.iter_mut().zip(row) {
+            v[c] = x;
+        }
+    }
+}
+
+/// [`transpose_plain`] in blocks of 8 rows × 8 dimensions transposed in
+/// registers (unpacks, shuffles and lane permutes) where the panel is full
+/// and `dim` a multiple of 8; else the plain loop. (The plain loop's 16
+/// scalar stores per vector of `column` stall the vector loads that read
+/// it back.)
+#[target_feature(enable = "avx2")]
+fn transpose_avx2(src: &[f32], dim: usize, column: &mut [[f32; NB]]) {
+    use std::arch::x86_64::*;
+    if src.len() != NB * dim || !dim.is_multiple_of(8) {
+        transpose_plain(src, dim, column);
+        return;
+    }
+    assert_eq!(column.len(), dim, "one vector per dimension");
+    for h in 0..2 {
+        for k0 in (0..dim).step_by(8) {
+            // SAFETY: rows 8h .. 8h + 8 exist (a full panel) and k0 + 8 ≤
+            // dim, so every load is inside `src`; each store writes eight
+            // values of `column[k0 + j]` (j < 8, k0 + j < dim) at 8h.
+            unsafe {
+                let r: [__m256; 8] = std::array::from_fn(|i| {
+                    _mm256_loadu_ps(src.as_ptr().add((8 * h + i) * dim + k0))
+                });
+                // Pairs of rows interleaved, then quadruples: s[j] (j < 4)
+                // holds dimension j of rows 0–3 in its low half and
+                // dimension j + 4 in its high half; s[j + 4] the same for
+                // rows 4–7.
+                let t: [__m256; 8] = std::array::from_fn(|i| {
+                    let (x, y) = (r[2 * (i / 2)], r[2 * (i / 2) + 1]);
+                    if i % 2 == 0 {
+                        _mm256_unpacklo_ps(x, y)
+                    } else {
+                        _mm256_unpackhi_ps(x, y)
+                    }
+                });
+                let s: [__m256; 8] = std::array::from_fn(|j| {
+                    let (q, odd) = (4 * (j / 4), (j % 4) / 2);
+                    let (x, y) = (t[q + odd], t[q + 2 + odd]);
+                    if j % 2 == 0 {
+                        _mm256_shuffle_ps::<0x44>(x, y)
+                    } else {
+                        _mm256_shuffle_ps::<0xEE>(x, y)
+                    }
+                });
+                for j in 0..4 {
+                    let lo = _mm256_permute2f128_ps::<0x20>(s[j], s[j + 4]);
+                    let hi = _mm256_permute2f128_ps::<0x31>(s[j], s[j + 4]);
+                    _mm256_storeu_ps(column[k0 + j].as_mut_ptr().add(8 * h), lo);
+                    _mm256_storeu_ps(column[k0 + j + 4].as_mut_ptr().add(8 * h), hi);
+                }
+            }
+        }
+    }
+}
+
+/// `x`, an integer-valued f32 of magnitude at most 2²², as an i32: adding
+/// 1.5 · 2²³ is exact and leaves `x` in the low mantissa bits, so a float add
+/// and an integer subtract (which vectorise, where `as i32` saturates and
+/// handles NaN value by value) give it.
+#[inline(always)]
+fn small_int(x: f32) -> i32 {
+    (x + 12_582_912.0).to_bits() as i32 - 0x4B40_0000
 }
 
 /// The approximate squared distance from the exact integer dot product `dot`
@@ -1540,7 +1645,11 @@ mod tests {
             for unsigned in [false, width == Codes::I8] {
                 let at = format!("{width:?} {name} unsigned {unsigned}");
                 let wide = Panels::new(&a, dim, unsigned, width, Engine::Vnni);
-                same(&wide, &Panels::new_lanes(&a, dim, unsigned, width), &at);
+                same(
+                    &wide,
+                    &Panels::new_lanes(&a, dim, unsigned, width, transpose_plain),
+                    &at,
+                );
                 if Engine::AvxVnni.usable() {
                     let avx2 = Panels::new(&a, dim, unsigned, width, Engine::AvxVnni);
                     same(&wide, &avx2, &at);
