@@ -456,9 +456,9 @@ impl Panels {
                     }
                 }
                 let at = (p * groups + g) * NB * GROUP;
-                for (c, w) in word.iter().enumerate() {
-                    out.data[at + c * GROUP..at + (c + 1) * GROUP]
-                        .copy_from_slice(&(w ^ flip).to_le_bytes());
+                let vector = &mut out.data[at..at + NB * GROUP];
+                for (bytes, w) in vector.chunks_exact_mut(GROUP).zip(word) {
+                    bytes.copy_from_slice(&(w ^ flip).to_le_bytes());
                 }
             }
             let norm: [f64; NB] = std::array::from_fn(|c| roots(n[c]));
