@@ -119,11 +119,14 @@ pub enum FirstPass {
     /// about 230 µs instead of about 40 µs.
     Int8,
     /// int16 codes (13 bits for 32-d rows) multiplied with AVX-512 VNNI
-    /// `vpdpwssd` where the CPU has it (else f32): twice the f32 rate, error
-    /// bound about 5e-4 on unit rows, so few re-checks even on SURF
-    /// descriptors; columns that need one are scanned again in int16
-    /// first. The default: about 1.4 times faster than `f32` on random
-    /// 500 × 500 rows and 1.1 to 1.2 times on the rendered pair.
+    /// `vpdpwssd`, or its 256-bit AVX-VNNI form on CPUs without AVX-512
+    /// (Intel client CPUs since Alder Lake), where the CPU has it (else
+    /// f32): twice the f32 rate, error bound about 5e-4 on unit rows, so
+    /// few re-checks even on SURF descriptors; columns that need one are
+    /// scanned again in int16 first. The default: about 1.4 times faster
+    /// than `f32` on random 500 × 500 rows and 1.1 to 1.2 times on the
+    /// rendered pair; on AVX-VNNI (measured here with AVX-512 set aside)
+    /// about 1.3 and 1.1 times faster than the AVX2 `f32` kernel.
     #[default]
     Int16,
 }

@@ -390,12 +390,13 @@ impl Panels {
     /// The AVX-512 quantiser ([`Panels::new_avx512`]) in plain Rust, lane
     /// `c` of each of its registers an element of a 16-element array: the
     /// 16 rows of a panel are transposed to `[k][c]` by `transpose` (as
-    /// [`transpose_plain`] does; zero past the rows, as the masked gathers
-    /// give), then every step is the same operation
-    /// in the same order (the same products, FMAs, roundings to nearest
-    /// even, clamps and f64 square roots, each correctly rounded), so the
-    /// packing is the same, bit for bit, and the bounds hold for the same
-    /// reasons (see there).
+    /// [`transpose_plain`] does: moves only; zero past the rows, as the
+    /// masked gathers give), then every step is the same operation in the
+    /// same order (the same products, FMAs, roundings to nearest even,
+    /// clamps, integer sums and f64 square roots, each correctly rounded or
+    /// exact; maxima of finite values), so the packing is the same, bit for
+    /// bit, and the bounds on `|x|` and `|x − x̃|` hold for the same reasons
+    /// (see there). About 10 % slower than the AVX-512 quantiser here.
     #[inline(always)]
     fn new_lanes(
         data: &[f32],
@@ -552,7 +553,8 @@ fn transpose_avx2(src: &[f32], dim: usize, column: &mut [[f32; NB]]) {
     }
 }
 
-/// `x`, an integer-valued f32 of magnitude at most 2²², as an i32: adding
+/// `x`, an integer-valued f32 of magnitude at most 2²² (codes are at most
+/// 32767), as an i32: adding
 /// 1.5 · 2²³ is exact and leaves `x` in the low mantissa bits, so a float add
 /// and an integer subtract (which vectorise, where `as i32` saturates and
 /// handles NaN value by value) give it.
@@ -1505,7 +1507,8 @@ mod tests {
     /// The stress sets, and shapes for every AMX chunking (only a last
     /// chunk, one and two full chunks, full chunks and a last one) and
     /// tile of rows (fewer than 16, between 16 and 24, several tiles with
-    /// a partial last one).
+    /// a partial last one), and row counts whose last AVX-VNNI micro-tile
+    /// of 6 rows reaches past the padded panels (16, 31, 62).
     fn amx_cases() -> Vec<(String, usize, Vec<f32>, Vec<f32>)> {
         let mut rng = Pcg64::seed_from_u64(31);
         let mut cases: Vec<_> = adversarial()
@@ -1519,6 +1522,8 @@ mod tests {
             (256, 30, 40),
             (64, 25, 17),
             (13, 49, 3),
+            (32, 16, 31),
+            (32, 62, 13),
         ] {
             let a = (0..ra * dim).map(|_| uniform(&mut rng)).collect();
             let b = (0..rb * dim).map(|_| uniform(&mut rng)).collect();
