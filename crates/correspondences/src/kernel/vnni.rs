@@ -33,7 +33,8 @@
 //! needs 32 FMAs), and the AVX2 f32 kernel's tile updates and reduction.
 //! The packing comes from a plain-Rust copy of the AVX-512 quantiser
 //! ([`Panels::new_lanes`], the same operations in the same order, so the
-//! same bits), the scans' filter is a plain loop. Every integer and every
+//! same bits), the scans' filter an 8-lane compare and a walk over its
+//! mask bits. Every integer and every
 //! f32 step after it is the AVX-512 pass's, so the values, tops and bounds
 //! are too (tested bit for bit), and the bound analysis below is shared.
 //!
@@ -715,7 +716,8 @@ impl DotKernel for Ymm {
 
     #[inline(always)]
     fn keep_at_most(values: &[f32], limit: f64, first: usize, out: &mut Vec<u32>) {
-        keep_at_most_plain(values, limit, first, out);
+        // SAFETY: as in `dots` (AVX2 detected).
+        unsafe { keep_at_most_avx2(values, limit, first, out) }
     }
 }
 
@@ -1172,8 +1174,28 @@ fn keep_at_most_avx512(values: &[f32], limit: f64, first: usize, out: &mut Vec<u
     }
 }
 
-/// [`DotKernel::keep_at_most`] in a plain loop against [`f32_at_most`]
-/// (scans are rare: only rows and columns the matcher re-checks).
+/// [`DotKernel::keep_at_most`], 8 at a time: a compare against
+/// [`f32_at_most`] and a walk over the bits of its mask (most values are
+/// far above the limit, so most masks are empty); the last values plainly.
+#[target_feature(enable = "avx2")]
+fn keep_at_most_avx2(values: &[f32], limit: f64, first: usize, out: &mut Vec<u32>) {
+    use std::arch::x86_64::*;
+    let threshold = _mm256_set1_ps(f32_at_most(limit));
+    let chunks = values.chunks_exact(8);
+    let rest = chunks.remainder();
+    for (i, chunk) in chunks.enumerate() {
+        // SAFETY: eight values of an eight-value chunk.
+        let v = unsafe { _mm256_loadu_ps(chunk.as_ptr()) };
+        let mut keep = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(v, threshold)) as u32;
+        while keep != 0 {
+            out.push((first + 8 * i + keep.trailing_zeros() as usize) as u32);
+            keep &= keep - 1;
+        }
+    }
+    keep_at_most_plain(rest, limit, first + values.len() - rest.len(), out);
+}
+
+/// [`DotKernel::keep_at_most`] in a plain loop against [`f32_at_most`].
 fn keep_at_most_plain(values: &[f32], limit: f64, first: usize, out: &mut Vec<u32>) {
     let threshold = f32_at_most(limit);
     out.extend(
@@ -1822,14 +1844,17 @@ mod tests {
         }
     }
 
-    /// The vector filter of the scans keeps exactly the values a plain f64
-    /// comparison keeps, also for limits between two f32 values, at f32
+    /// The scans' filters (plain, AVX2, AVX-512) keep exactly the values a
+    /// plain f64 comparison keeps, also for limits between two f32 values, at f32
     /// values, beyond the f32 range, infinite or NaN, and for lengths that
     /// are not whole vectors.
     #[test]
     fn scan_filter_keeps_what_a_plain_comparison_keeps() {
         type Filter = fn(&[f32], f64, usize, &mut Vec<u32>);
-        let mut filters: Vec<(&str, Filter)> = vec![("plain", Ymm::keep_at_most)];
+        let mut filters: Vec<(&str, Filter)> = vec![("plain", keep_at_most_plain)];
+        if Engine::AvxVnni.usable() {
+            filters.push(("avx2", Ymm::keep_at_most));
+        }
         if Engine::Vnni.usable() {
             filters.push(("avx512", Zmm::keep_at_most));
         }
