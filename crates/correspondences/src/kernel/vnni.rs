@@ -397,7 +397,7 @@ impl Panels {
     /// clamps, integer sums and f64 square roots, each correctly rounded or
     /// exact; maxima of finite values), so the packing is the same, bit for
     /// bit, and the bounds on `|x|` and `|x − x̃|` hold for the same reasons
-    /// (see there). About 10 % slower than the AVX-512 quantiser here.
+    /// (see there). About as fast as the AVX-512 quantiser here.
     #[inline(always)]
     fn new_lanes(
         data: &[f32],
