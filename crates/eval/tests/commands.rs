@@ -4,7 +4,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
+    // At run time (cargo sets it for the tests it runs), so that a test
+    // binary reused from a build folder shared by several checkouts reads
+    // this checkout's files.
+    Path::new(&std::env::var_os("CARGO_MANIFEST_DIR").expect("run by cargo"))
         .join("../fabmap/tests/fixtures/fabmap")
         .join(name)
 }

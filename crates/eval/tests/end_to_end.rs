@@ -10,7 +10,10 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 
 fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+    // At run time (cargo sets it for the tests it runs), so that a test
+    // binary reused from a build folder shared by several checkouts reads
+    // this checkout's files.
+    Path::new(&std::env::var_os("CARGO_MANIFEST_DIR").expect("run by cargo")).join("../..")
 }
 
 fn run_in_pool(threads: usize, cache: &Path, reports: &Path) -> eval::pipeline::RunOutcome {

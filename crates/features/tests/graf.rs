@@ -3,16 +3,23 @@
 
 use features::{DescriptorKind, Features, Keypoint, SurfConfig, extract, to_gray};
 
-const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/graf");
+/// The fixture folder, found at run time (cargo sets `CARGO_MANIFEST_DIR`
+/// for the tests it runs), so a test binary reused from a build folder
+/// shared by several checkouts reads this checkout's files.
+fn fixtures() -> String {
+    let crate_dir = std::env::var("CARGO_MANIFEST_DIR").expect("run by cargo");
+    format!("{crate_dir}/tests/fixtures/graf")
+}
 
 fn load(name: &str) -> image::GrayImage {
-    let image = image::open(format!("{FIXTURES}/{name}")).expect("fixture present");
+    let image = image::open(format!("{}/{name}", fixtures())).expect("fixture present");
     to_gray(&image).expect("8-bit RGB")
 }
 
 /// The nine numbers between `<data>` and `</data>` of OpenCV's FileStorage XML.
 fn homography() -> [f64; 9] {
-    let xml = std::fs::read_to_string(format!("{FIXTURES}/H1to3p.xml")).expect("fixture present");
+    let xml =
+        std::fs::read_to_string(format!("{}/H1to3p.xml", fixtures())).expect("fixture present");
     let start = xml.find("<data>").expect("a data element") + "<data>".len();
     let end = xml.find("</data>").expect("a data element");
     let values: Vec<f64> = xml[start..end]
