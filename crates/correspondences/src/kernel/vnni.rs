@@ -609,12 +609,21 @@ impl<const MR: usize, const NP: usize, K: DotKernel> Tiles for QuantTiles<'_, MR
         debug_assert!(TR.is_multiple_of(MR));
         let (a, b) = (self.a, self.b);
         let panel_len = b.groups * NB * GROUP;
-        // `a` is padded to whole panels; a micro-tile that reaches past them
-        // (MR = 6 in a last panel) reads the last padded row instead, into
-        // buffer rows past `live`, which are never read.
+        // `a` is padded to whole panels. Where MR divides NB (AVX-512: 8)
+        // a micro-tile's rows lie in one panel, so they all exist; else
+        // (AVX-VNNI: 6) one that reaches past the last panel reads its last
+        // padded row instead, into buffer rows past `live`, which are never
+        // read. (The clamp is kept out of the AVX-512 copy: it costs that
+        // pass about 2 % here.)
         let last = a.panels * NB - 1;
         for m0 in (0..live).step_by(MR) {
-            let row = |r: usize| (r0 + m0 + r).min(last);
+            let row = |r: usize| {
+                if NB.is_multiple_of(MR) {
+                    r0 + m0 + r
+                } else {
+                    (r0 + m0 + r).min(last)
+                }
+            };
             let arows: [&[u8]; MR] = std::array::from_fn(|r| a.row_codes(row(r)));
             let steps: [f32; MR] = std::array::from_fn(|r| a.step[row(r)]);
             let nar: [f32; MR] = std::array::from_fn(|r| a.norm_sq[row(r)]);
