@@ -111,12 +111,12 @@ pub enum FirstPass {
     /// the quantised passes fall back to where the CPU lacks VNNI.
     F32,
     /// int8 codes multiplied with AMX, AVX-512 VNNI or AVX-VNNI where the
-    /// CPU has them (else f32), error bound about 0.02 on unit rows. Fastest where
-    /// nearest neighbours are well separated (random rows: 500 × 500 in
-    /// about half the f32 time), but on SURF descriptors of real or
-    /// rendered images most rows have several columns within the bound and
-    /// need exact re-checks: a 213 × 226 pair of rendered panoramas takes
-    /// about 230 µs instead of about 40 µs.
+    /// CPU has them (else f32), error bound about 0.02 on unit rows.
+    /// Fastest where nearest neighbours are well separated (random rows:
+    /// 500 × 500 in about half the f32 time), but on SURF descriptors of
+    /// real or rendered images most rows have several columns within the
+    /// bound and need exact re-checks: a 213 × 226 pair of rendered
+    /// panoramas takes about 200 µs instead of about 40 µs.
     Int8,
     /// int16 codes (13 bits for 32-d rows) multiplied with AVX-512 VNNI
     /// `vpdpwssd`, or its 256-bit AVX-VNNI form on CPUs without AVX-512
@@ -392,8 +392,8 @@ pub fn match_descriptors_naive(
 /// descriptors (16-bit for the default [`FirstPass::Int16`], or 8-bit) with
 /// AVX-512 VNNI, AMX or AVX-VNNI when the CPU has them (error bound per row
 /// and column from the quantisation errors, about 5e-4 (int16) or 0.02
-/// (int8) on unit 32-d rows), else in f32 (AVX-512, AVX2+FMA or portable, picked at run time;
-/// bound about 1e-5). It then re-decides with exact distances every choice
+/// (int8) on unit 32-d rows), else in f32 (AVX-512, AVX2+FMA or portable,
+/// picked at run time; bound about 1e-5). It then re-decides with exact distances every choice
 /// whose margin is below the bound, so it returns exactly the naive result.
 /// Exact distances are computed only where needed: for the distance of a
 /// row that passes the ratio test, and for the ratio test itself when the
@@ -484,8 +484,8 @@ impl<'a> PreparedDescriptors<'a> {
 
     /// Whether matches of this set take a quantised pass (prepared for
     /// [`FirstPass::Int8`] or [`FirstPass::Int16`], this CPU has AVX-512
-    /// VNNI or AVX-VNNI and the values are in range); otherwise they take the f32
-    /// kernels, with the same results.
+    /// VNNI or AVX-VNNI and the values are in range); otherwise they take
+    /// the f32 kernels, with the same results.
     pub fn is_quantised(&self) -> bool {
         self.whole.is_quantised()
     }
