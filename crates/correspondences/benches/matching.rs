@@ -1,9 +1,10 @@
 //! Matching cost per pair of unit-normalised 32-d descriptors (the `surf32`
 //! shape), one thread: `match/surf32_500x500` (the size) and
 //! `match/surf32_150x150` (the mean keypoint count of the real images is about
-//! 130) for the fast matcher with its default first pass (int16),
+//! 130) for the fast matcher with its default first pass (split bf16 on AMX
+//! tiles where the CPU has them, else int16),
 //! `match/surf32_500x500_naive` for the exact reference, for the ratio;
-//! `…_f32` and `…_int8` with the other first passes, and `…_prepared` of
+//! `…_f32`, `…_int8` and `…_int16` with the other first passes, and `…_prepared` of
 //! each for [`match_prepared`] on sets packed (and quantised) once outside
 //! the loop (as when one image is matched against many, as the pipeline
 //! does).
@@ -64,6 +65,7 @@ fn passes() -> Vec<(&'static str, FirstPass)> {
         ("_f32", FirstPass::F32),
         ("_int8", FirstPass::Int8),
         ("_int16", FirstPass::Int16),
+        ("_bf16", FirstPass::Bf16),
     ];
     std::iter::once(("", default))
         .chain(others.into_iter().filter(|&(_, p)| p != default))

@@ -334,8 +334,16 @@ fn codes(first_pass: FirstPass) -> Option<vnni::Codes> {
     match first_pass {
         FirstPass::F32 => None,
         FirstPass::Int8 => Some(vnni::Codes::I8),
-        FirstPass::Int16 => Some(vnni::Codes::I16),
+        // int16 is where the split pass does not run.
+        FirstPass::Int16 | FirstPass::Bf16 => Some(vnni::Codes::I16),
     }
+}
+
+/// Whether `first_pass` takes the split-bf16 pass for rows of `dim` values
+/// here.
+#[cfg(target_arch = "x86_64")]
+fn takes_split(first_pass: FirstPass, dim: usize) -> bool {
+    first_pass == FirstPass::Bf16 && dim <= vnni::split::MAX_DIM && vnni::split::usable()
 }
 
 /// The approximate pass for this CPU: the quantised one `first_pass` names
@@ -347,6 +355,12 @@ pub(crate) fn approximate(
     dim: usize,
     first_pass: FirstPass,
 ) -> Approx<'static> {
+    #[cfg(target_arch = "x86_64")]
+    if takes_split(first_pass, dim)
+        && let Some(approx) = vnni::split::approximate_rows(a, b, dim)
+    {
+        return approx;
+    }
     #[cfg(target_arch = "x86_64")]
     if let Some(codes) = codes(first_pass)
         && let Some(approx) = vnni::approximate(a, b, dim, codes)
@@ -362,6 +376,9 @@ pub(crate) fn approximate(
 /// quantised and packed for a quantised pass where it applies, else the
 /// f32 kernel's squared norms and panels of the set.
 pub(crate) struct PreparedSet {
+    /// The split-bf16 layouts, for `FirstPass::Bf16` where it runs.
+    #[cfg(target_arch = "x86_64")]
+    split: Option<vnni::split::Split>,
     #[cfg(target_arch = "x86_64")]
     quantised: Option<vnni::Prepared>,
     /// The rows' squared norms (for the set as `a`) and panels (as `b`).
@@ -374,12 +391,20 @@ impl PreparedSet {
     /// range; otherwise prepares it for the f32 kernel.
     pub(crate) fn new(data: &[f32], dim: usize, first_pass: FirstPass) -> Self {
         #[cfg(target_arch = "x86_64")]
-        let quantised = codes(first_pass).and_then(|c| vnni::Prepared::new(data, dim, c));
+        let split = (takes_split(first_pass, dim) && !data.is_empty())
+            .then(|| vnni::split::Split::new(data, dim, true))
+            .filter(vnni::split::Split::in_range);
         #[cfg(target_arch = "x86_64")]
-        let needs_f32 = quantised.is_none();
+        let quantised = codes(first_pass)
+            .filter(|_| split.is_none())
+            .and_then(|c| vnni::Prepared::new(data, dim, c));
+        #[cfg(target_arch = "x86_64")]
+        let needs_f32 = split.is_none() && quantised.is_none();
         #[cfg(not(target_arch = "x86_64"))]
         let (needs_f32, _) = (true, first_pass);
         Self {
+            #[cfg(target_arch = "x86_64")]
+            split,
             #[cfg(target_arch = "x86_64")]
             quantised,
             f32: needs_f32.then(|| prepare(data, data, dim)),
@@ -390,7 +415,7 @@ impl PreparedSet {
     pub(crate) fn is_quantised(&self) -> bool {
         #[cfg(target_arch = "x86_64")]
         {
-            self.quantised.is_some()
+            self.split.is_some() || self.quantised.is_some()
         }
         #[cfg(not(target_arch = "x86_64"))]
         {
@@ -407,6 +432,12 @@ pub(crate) fn approximate_prepared<'p>(
     (b, pb): (&[f32], &'p PreparedSet),
     dim: usize,
 ) -> Approx<'p> {
+    #[cfg(target_arch = "x86_64")]
+    if let (Some(x), Some(y)) = (&pa.split, &pb.split)
+        && let Some(approx) = vnni::split::approximate(x, y, dim)
+    {
+        return approx;
+    }
     #[cfg(target_arch = "x86_64")]
     if let (Some(x), Some(y)) = (&pa.quantised, &pb.quantised)
         && let Some(approx) = vnni::approximate_prepared(x, y, dim)
@@ -589,7 +620,7 @@ pub(crate) fn pass_avx2(
 /// Rows of `a` per tile.
 const TR: usize = 24;
 /// Panels of `b` per tile.
-const TP: usize = 8;
+pub(crate) const TP: usize = 8;
 /// Columns per tile: a tile of distances is `TR × TC` f32 = 12 KiB, in L1.
 const TC: usize = TP * NB;
 
@@ -1492,7 +1523,16 @@ pub(crate) fn approximations() -> Vec<(&'static str, Approximate)> {
                 vnni::approximate_with(a, b, d, vnni::Codes::I8, vnni::Engine::Amx)
                     .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
-        } else {
+        }
+        if vnni::split::usable() {
+            out.push(("amx-bf16", |a, b, d| {
+                Some(())
+                    .filter(|_| d <= vnni::split::MAX_DIM)
+                    .and_then(|_| vnni::split::approximate_rows(a, b, d))
+                    .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
+            }));
+        }
+        if !vnni::Engine::Amx.usable() {
             eprintln!("note: AMX is not usable here: the AMX pass is not tested");
         }
     }

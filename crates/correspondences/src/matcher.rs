@@ -95,7 +95,7 @@ pub struct MatchConfig {
     /// indexing); both sets must then carry signs. Default false.
     pub laplacian_gating: bool,
     /// The approximate first pass whose decisions exact distances re-check
-    /// (the result is the same either way). Default `int16`.
+    /// (the result is the same either way). Default `bf16`.
     pub first_pass: FirstPass,
 }
 
@@ -127,8 +127,15 @@ pub enum FirstPass {
     /// than `f32` on random 500 × 500 rows and 1.1 to 1.2 times on the
     /// rendered pair; on AVX-VNNI (measured here with AVX-512 set aside)
     /// about 1.3 and 1.1 times faster than the AVX2 `f32` kernel.
-    #[default]
     Int16,
+    /// Each value split into two bfloat16 numbers (`x ≈ hi + lo`, 16
+    /// significant bits) and three products `hi·hi + lo·hi + hi·lo` taken
+    /// by Intel AMX-BF16 tiles into f32 sums, where the CPU has them and
+    /// rows have at most 32 values (else `int16`): error bound about 1.6e-4
+    /// on unit rows (half int16's), and the vector units are left only the
+    /// top-two updates. The default.
+    #[default]
+    Bf16,
 }
 
 impl Default for MatchConfig {
@@ -905,6 +912,8 @@ mod tests {
             (FirstPass::Int8, FirstPass::Int8),
             (FirstPass::Int16, FirstPass::Int16),
             (FirstPass::Int8, FirstPass::Int16),
+            (FirstPass::Bf16, FirstPass::Bf16),
+            (FirstPass::Bf16, FirstPass::Int16),
         ];
         for (first_pass, other_pass) in passes {
             for (dim, a, b) in &cases {
@@ -936,7 +945,7 @@ mod tests {
         let vnni = kernel::approximations()
             .iter()
             .any(|(name, _)| *name == "vnni" || *name == "avx-vnni");
-        for pass in [FirstPass::Int8, FirstPass::Int16] {
+        for pass in [FirstPass::Int8, FirstPass::Int16, FirstPass::Bf16] {
             assert_eq!(PreparedDescriptors::new(&sa, pass).is_quantised(), vnni);
         }
         assert!(!PreparedDescriptors::new(&sa, FirstPass::F32).is_quantised());

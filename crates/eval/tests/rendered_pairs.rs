@@ -46,7 +46,12 @@ fn matches(a: &Extracted, b: &Extracted) -> Vec<correspondences::Match> {
     let config = MatchConfig::default();
     let naive =
         correspondences::match_descriptors_naive(&set(a), &set(b), &config).expect("matches");
-    for first_pass in [FirstPass::F32, FirstPass::Int8, FirstPass::Int16] {
+    for first_pass in [
+        FirstPass::F32,
+        FirstPass::Int8,
+        FirstPass::Int16,
+        FirstPass::Bf16,
+    ] {
         let config = MatchConfig {
             first_pass,
             ..config

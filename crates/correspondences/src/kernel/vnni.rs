@@ -75,6 +75,7 @@
 use std::borrow::Cow;
 
 mod amx;
+pub(crate) mod split;
 
 use super::{
     Approx, Avx2, Avx512, ColTops, EMPTY_ROW, NB, RowTop, TC, TR, TileBuf, Tiles, error_bound_sq,

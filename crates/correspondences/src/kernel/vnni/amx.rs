@@ -261,9 +261,30 @@ impl TileConfig {
         // SAFETY: AMX-TILE is usable (the caller's promise); the 64 bytes
         // are a valid palette-1 configuration (rows ≤ 16, colsb ≤ 64,
         // reserved bytes zero).
-        unsafe { asm!("ldtilecfg [{}]", in(reg) self.bytes.as_ptr(), options(nostack)) };
+        unsafe { load_config(&self.bytes) };
         Loaded(self)
     }
+}
+
+/// Configures this thread's tiles from 64 bytes of palette-1 configuration
+/// (`ldtilecfg`).
+///
+/// # Safety
+/// AMX-TILE is present, enabled by the OS and granted to the process, and
+/// `bytes` is a valid configuration (rows ≤ 16, colsb ≤ 64, reserved bytes
+/// zero).
+pub(crate) unsafe fn load_config(bytes: &[u8; 64]) {
+    // SAFETY: the caller's promises.
+    unsafe { asm!("ldtilecfg [{}]", in(reg) bytes.as_ptr(), options(nostack)) };
+}
+
+/// Resets this thread's tile state (`tilerelease`).
+///
+/// # Safety
+/// AMX-TILE is present, enabled by the OS and granted to the process.
+pub(crate) unsafe fn release() {
+    // SAFETY: the caller's promise; tilerelease only resets the tile state.
+    unsafe { asm!("tilerelease", options(nostack)) };
 }
 
 /// Tiles configured by a [`TileConfig`]; released on drop.
@@ -271,9 +292,8 @@ pub(crate) struct Loaded<'c>(&'c TileConfig);
 
 impl Drop for Loaded<'_> {
     fn drop(&mut self) {
-        // SAFETY: AMX-TILE is usable (checked when loading); tilerelease
-        // only resets the tile state.
-        unsafe { asm!("tilerelease", options(nostack)) };
+        // SAFETY: AMX-TILE is usable (checked when loading).
+        unsafe { release() };
     }
 }
 
