@@ -740,6 +740,7 @@ fn tile_update_steps<I: Isa + ?Sized>(
         p0,
         np,
         low_mask,
+        row_terms,
     } = tile;
     for (r, lane) in lanes.iter_mut().enumerate().take(live) {
         let mut l = *lane;
@@ -764,7 +765,13 @@ fn tile_update_steps<I: Isa + ?Sized>(
             let d: &[f32; NB] = buf[r][q * NB..(q + 1) * NB]
                 .try_into()
                 .expect("panel-sized");
-            I::col_update(&mut col, d, (r0 + r) as u32);
+            match row_terms {
+                None => I::col_update(&mut col, d, (r0 + r) as u32),
+                Some(t) => {
+                    let d = std::array::from_fn(|c| d[c] + t[r]);
+                    I::col_update(&mut col, &d, (r0 + r) as u32);
+                }
+            }
         }
         cols.first_sq[span.clone()].copy_from_slice(&col.v1);
         cols.second_sq[span.clone()].copy_from_slice(&col.v2);
@@ -781,6 +788,10 @@ struct TileUpdate<'a> {
     p0: usize,
     np: usize,
     low_mask: u32,
+    /// Where the values lack a term of each row (see
+    /// [`Tiles::row_terms`]): the `live` terms, added (in f32) to the
+    /// values the columns' tops see.
+    row_terms: Option<&'a [f32]>,
 }
 
 /// Plain Rust: whatever the compile target offers.
@@ -1122,6 +1133,7 @@ fn tile_update_avx512(tile: TileUpdate, lanes: &mut [RowLanes; TR], cols: &mut C
         p0,
         np,
         low_mask,
+        row_terms,
     } = tile;
     let base = p0 * NB;
     let span = base..base + TC;
@@ -1129,6 +1141,7 @@ fn tile_update_avx512(tile: TileUpdate, lanes: &mut [RowLanes; TR], cols: &mut C
         tile_update_steps::<Avx512>(tile, lanes, cols);
         return;
     }
+    let row_terms = row_terms.map(|t| &t[..live]);
     let first: &mut [f32; TC] = (&mut cols.first_sq[span.clone()]).try_into().expect("tile");
     let second: &mut [f32; TC] = (&mut cols.second_sq[span.clone()])
         .try_into()
@@ -1149,6 +1162,7 @@ fn tile_update_avx512(tile: TileUpdate, lanes: &mut [RowLanes; TR], cols: &mut C
             let mut v1 = _mm512_loadu_ps(lane.v1.as_ptr());
             let mut v2 = _mm512_loadu_ps(lane.v2.as_ptr());
             let iv = _mm512_set1_epi32((r0 + r) as i32);
+            let term = row_terms.map(|t| _mm512_set1_ps(t[r]));
             for q in 0..TP {
                 let x = _mm512_loadu_ps(row.as_ptr().add(q * NB));
                 let k = _mm512_castsi512_ps(_mm512_ternarylogic_epi32::<0xEA>(
@@ -1159,6 +1173,7 @@ fn tile_update_avx512(tile: TileUpdate, lanes: &mut [RowLanes; TR], cols: &mut C
                 let t = _mm512_max_ps(v1, k);
                 v1 = _mm512_min_ps(k, v1);
                 v2 = _mm512_min_ps(t, v2);
+                let x = term.map_or(x, |t| _mm512_add_ps(x, t));
                 let m1 = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(x, c1[q]);
                 c2[q] = _mm512_min_ps(_mm512_max_ps(c1[q], x), c2[q]);
                 c1[q] = _mm512_min_ps(x, c1[q]);
@@ -1307,6 +1322,16 @@ trait Tiles {
     /// panels `p0 .. p0 + np` into `buf[r][q · NB + c]` (`r < live`,
     /// `q < np`; padding columns get `+∞`, other entries are not read).
     fn fill(&mut self, r0: usize, live: usize, p0: usize, np: usize, buf: &mut TileBuf);
+    /// Where the distances `fill` writes lack a term of each row (constant
+    /// along the row, so the row's order does not need it): those of rows
+    /// `r0 .. r0 + live`, which [`pass_core`] adds in f32 to the values the
+    /// columns' tops compare and to each row's top values. `None`: the
+    /// distances are whole.
+    #[inline(always)]
+    fn row_terms(&self, r0: usize, live: usize) -> Option<&[f32]> {
+        let _ = (r0, live);
+        None
+    }
 }
 
 /// The f32 kernel's tiles. `D` is the dimension when known at compile time
@@ -1427,11 +1452,16 @@ fn pass_core<T: Tiles, I: Isa>(tiles: &mut T, rows: &mut [RowTop], cols: &mut Co
                 p0,
                 np,
                 low_mask,
+                row_terms: tiles.row_terms(r0, live),
             };
             I::tile_update(tile, &mut lanes, cols);
         }
         for (r, l) in lanes.iter().enumerate().take(live) {
-            rows[r0 + r] = I::reduce(l, low_mask);
+            let mut top = I::reduce(l, low_mask);
+            if let Some(t) = tiles.row_terms(r0, live) {
+                top.value_sq = top.value_sq.map(|v| v + t[r]);
+            }
+            rows[r0 + r] = top;
         }
     }
 }
@@ -1803,7 +1833,13 @@ mod tests {
                     .wrapping_add(1442695040888963407);
                 (state >> 60) as f32 * 0.25
             };
-            for (live, np, r0, p0) in [(TR, TP, 48, 8), (5, TP, 0, 0), (TR, 3, 24, 16)] {
+            // Row terms of a few magnitudes, to be added for the columns.
+            let terms: Vec<f32> = (0..TR).map(|r| (r % 5) as f32 * 0.125).collect();
+            let shapes = [(TR, TP, 48, 8), (5, TP, 0, 0), (TR, 3, 24, 16)];
+            for ((live, np, r0, p0), row_terms) in shapes
+                .into_iter()
+                .flat_map(|shape| [(shape, None), (shape, Some(&terms[..shape.0]))])
+            {
                 let mut buf: TileBuf = [[0.0; TC]; TR];
                 buf.iter_mut().flatten().for_each(|x| *x = next());
                 let tile = TileUpdate {
@@ -1813,6 +1849,7 @@ mod tests {
                     p0,
                     np,
                     low_mask: 31,
+                    row_terms,
                 };
                 let mut lanes = [EMPTY_LANES; TR];
                 lanes[1].v1 = [0.5; NB];

@@ -13,12 +13,13 @@
 //! zero). Three of them per block,
 //! `hi_a · (−2 hi_b) + lo_a · (−2 hi_b) + hi_a · (−2 lo_b)`, on accumulators
 //! that start at the columns' f32 squared norms `|b|²` (a tile load with
-//! stride 0), leave `|b|² − 2 (ã · b̃ − lo_a · lo_b)` (`x̃ = hi + lo`); one
-//! AVX-512 add of `|a|²` per 16 values then gives the approximate squared
-//! distance. Where the int16 pass spends 16 `vpdpwssd` and 4 conversion
-//! operations of the vector ports per 16 distances, this pass spends none:
-//! the products run in the tile unit and the vector ports only update the
-//! tops.
+//! stride 0), leave `|b|² − 2 (ã · b̃ − lo_a · lo_b)` (`x̃ = hi + lo`). A
+//! row's order does not need its `|a|²`: the tile updates add it (in f32)
+//! only where the columns' tops compare values, and to each row's top values
+//! ([`Tiles::row_terms`]). Where the int16 pass spends 16 `vpdpwssd` and 4
+//! conversion operations of the vector ports per 16 distances, this pass
+//! spends one add: the products run in the tile unit and the vector ports
+//! only update the tops.
 //!
 //! A tile of the pass (`TR = 24` rows × up to `TP` panels) is one block of
 //! 16 rows and one of 8, their hi and lo rows loaded once per tile (four
@@ -124,11 +125,11 @@ fn probe_product() -> bool {
         };
         tiles.fill(0, TR, 0, 3, &mut buf);
     }
+    // The tiles hold `|b|² − 2 a · b`.
     (0..TR).all(|r| {
         (0..3 * NB).all(|j| {
-            let exact: f32 = (0..dim)
-                .map(|k| (a[r * dim + k] - b[j * dim + k]).powi(2))
-                .sum();
+            let (x, y) = (&a[r * dim..(r + 1) * dim], &b[j * dim..(j + 1) * dim]);
+            let exact: f32 = (0..dim).map(|k| y[k] * y[k] - 2.0 * x[k] * y[k]).sum();
             buf[r][j] == exact
         })
     })
@@ -216,6 +217,44 @@ fn split(x: f32) -> (u32, u32) {
     (hi, bf16_round(x - f32::from_bits(hi)))
 }
 
+/// [`split`] of 32 values, the bits of their `hi` and `lo` parts into `hi`
+/// and `lo`: the same integer steps on 16 lanes, and one permutation per
+/// 32 parts to keep their upper halves.
+#[target_feature(enable = "avx512f,avx512bw")]
+fn split32(x: &[f32; 32], hi: &mut [u16], lo: &mut [u16]) {
+    use std::arch::x86_64::*;
+    assert!(hi.len() == 32 && lo.len() == 32, "32 parts");
+    let round = |bits: __m512i| {
+        let odd = _mm512_and_si512(_mm512_srli_epi32::<16>(bits), _mm512_set1_epi32(1));
+        let rounded = _mm512_add_epi32(_mm512_add_epi32(bits, _mm512_set1_epi32(0x7fff)), odd);
+        // The exponent lies in the upper half, which the mask keeps.
+        let normal = _mm512_test_epi32_mask(rounded, _mm512_set1_epi32(0x7f80_0000));
+        _mm512_maskz_and_epi32(normal, rounded, _mm512_set1_epi32(0xffff_0000u32 as i32))
+    };
+    // u16 lane 2i + 1 of the first source, then of the second.
+    let upper: [i16; 32] = std::array::from_fn(|i| (2 * i + 1) as i16);
+    // SAFETY: 16 values at 0 and 16 of `x`, 32 parts stored into `hi` and
+    // `lo` (lengths checked above); the index vector is 64 bytes.
+    unsafe {
+        let upper = _mm512_loadu_si512(upper.as_ptr().cast());
+        let parts = |v: __m512| {
+            let h = round(_mm512_castps_si512(v));
+            let rest = _mm512_sub_ps(v, _mm512_castsi512_ps(h));
+            (h, round(_mm512_castps_si512(rest)))
+        };
+        let (h0, l0) = parts(_mm512_loadu_ps(x.as_ptr()));
+        let (h1, l1) = parts(_mm512_loadu_ps(x.as_ptr().add(16)));
+        _mm512_storeu_si512(
+            hi.as_mut_ptr().cast(),
+            _mm512_permutex2var_epi16(h0, upper, h1),
+        );
+        _mm512_storeu_si512(
+            lo.as_mut_ptr().cast(),
+            _mm512_permutex2var_epi16(l0, upper, l1),
+        );
+    }
+}
+
 impl Split {
     /// Splits the `rows × dim` values of `data` (`1 ≤ dim ≤ MAX_DIM`), also
     /// laid out for `b` when `as_b`. Needs [`usable`].
@@ -268,20 +307,33 @@ impl Split {
         (self.rows, self.panels, self.pairs) = (rows, panels, pairs);
         // Whole tiles of `a` and whole panels of `b`.
         let padded = (rows.div_ceil(TR) * TR).max(panels * NB);
-        reset(&mut self.row_hi, padded * k, 0);
-        reset(&mut self.row_lo, padded * k, 0);
-        let narrow = |bits: u32| (bits >> 16) as u16;
         if k == dim {
-            // Rows without padding: the layout is `data`'s own order.
+            // Rows without padding: the layout is `data`'s own order, and
+            // only the padding rows need zeros.
+            for v in [&mut self.row_hi, &mut self.row_lo] {
+                v.resize(padded * k, 0);
+                v[data.len()..].fill(0);
+            }
+            let whole = data.len() / 32 * 32;
+            for (at, src) in data[..whole].chunks_exact(32).enumerate() {
+                let (hi, lo) = (
+                    &mut self.row_hi[32 * at..32 * (at + 1)],
+                    &mut self.row_lo[32 * at..32 * (at + 1)],
+                );
+                split32(src.try_into().expect("32 values"), hi, lo);
+            }
+            let rest = whole..data.len();
             let (hi, lo) = (
-                &mut self.row_hi[..data.len()],
-                &mut self.row_lo[..data.len()],
+                &mut self.row_hi[rest.clone()],
+                &mut self.row_lo[rest.clone()],
             );
-            for ((&x, h), l) in data.iter().zip(hi).zip(lo) {
+            for ((&x, h), l) in data[rest].iter().zip(hi).zip(lo) {
                 let (xh, xl) = split(x);
-                (*h, *l) = (narrow(xh), narrow(xl));
+                (*h, *l) = ((xh >> 16) as u16, (xl >> 16) as u16);
             }
         } else {
+            reset(&mut self.row_hi, padded * k, 0);
+            reset(&mut self.row_lo, padded * k, 0);
             let (hi, lo) = (
                 self.row_hi.chunks_exact_mut(k),
                 self.row_lo.chunks_exact_mut(k),
@@ -289,7 +341,7 @@ impl Split {
             for (src, (hi, lo)) in data.chunks_exact(dim).zip(hi.zip(lo)) {
                 for ((&x, h), l) in src.iter().zip(hi.iter_mut()).zip(lo.iter_mut()) {
                     let (xh, xl) = split(x);
-                    (*h, *l) = (narrow(xh), narrow(xl));
+                    (*h, *l) = ((xh >> 16) as u16, (xl >> 16) as u16);
                 }
             }
         }
@@ -312,9 +364,10 @@ impl Split {
             max_norm_sq = if max_norm_sq < sum { sum } else { max_norm_sq };
         }
         self.max_norm_sq = max_norm_sq;
+        // Every word of the panels is written below.
         let panel_len = if as_b { panels * pairs * NB } else { 0 };
-        reset(&mut self.panel_hi, panel_len, 0);
-        reset(&mut self.panel_lo, panel_len, 0);
+        self.panel_hi.resize(panel_len, 0);
+        self.panel_lo.resize(panel_len, 0);
         // Column c of panel p, pair t: the word at u16 index
         // (16p + c) · k + 2t of the rows, gathered 16 columns at a time.
         let columns = _mm512_mullo_epi32(
@@ -531,26 +584,13 @@ impl Tiles for SplitTiles<'_> {
                 }
             }
         }
-        // SAFETY: `SplitTiles` is only built where the pass is usable,
-        // which requires AVX-512F.
-        unsafe { add_row_norms(&a.norm_sq[r0..r0 + live], np, buf) };
     }
-}
 
-/// Adds `|a|²` of row `r` to `buf[r][.. np · NB]` (rows `0 .. na.len()`).
-#[target_feature(enable = "avx512f")]
-fn add_row_norms(na: &[f32], np: usize, buf: &mut TileBuf) {
-    use std::arch::x86_64::*;
-    assert!(np * NB <= TC && na.len() <= TR, "tile shapes");
-    for (row, &n) in buf.iter_mut().zip(na) {
-        let nv = _mm512_set1_ps(n);
-        for q in 0..np {
-            // SAFETY: 16 values at q · NB < TC of the row.
-            unsafe {
-                let o = row.as_mut_ptr().add(q * NB);
-                _mm512_storeu_ps(o, _mm512_add_ps(_mm512_loadu_ps(o), nv));
-            }
-        }
+    /// The accumulators hold `|b|² − 2 (ã · b̃ − lo_a · lo_b)`: each row's
+    /// `|a|²` is added for the columns' tops and the row's own.
+    #[inline(always)]
+    fn row_terms(&self, r0: usize, live: usize) -> Option<&[f32]> {
+        Some(&self.a.norm_sq[r0..r0 + live])
     }
 }
 
@@ -569,9 +609,25 @@ pub(crate) fn approximate(a: &Split, b: &Split, dim: usize) -> Option<Approx<'st
     let mut cols = ColTops::new(b.rows);
     // SAFETY: `usable` (checked above) requires AMX-BF16 and AVX-512F/BW/VL.
     unsafe { run(a, b, &mut rows, &mut cols) };
-    // The analysis of the module docs, per row (b's largest values) and per
-    // column (a's). `terms`: the tile's accumulations; `relative`: γ of
-    // them, of the norms' sums and of the final add, doubled for head room.
+    // SAFETY: as above.
+    let (row_bound_sq, col_bound_sq) = unsafe { bounds(a, b, dim, low_mask) };
+    Some(Approx {
+        rows,
+        cols,
+        row_bound_sq,
+        col_bound_sq,
+        scan: None,
+    })
+}
+
+/// The bounds on the values of each row of `a` (keys included) and each
+/// column (row of `b`): the analysis of the module docs with `b`'s largest
+/// parts for rows and `a`'s for columns. Compiled for AVX-512 so that the
+/// loops vectorise.
+#[target_feature(enable = "avx512f")]
+fn bounds(a: &Split, b: &Split, dim: usize, low_mask: u32) -> (Vec<f64>, Vec<f64>) {
+    // `terms`: the tile's accumulations; `relative`: γ of them, of the
+    // norms' sums and of the final add, doubled for head room.
     let terms = (3 * 2 * a.pairs + 1) as f64;
     let relative = 2.0 * (terms + dim as f64 + 4.0) * UNIT;
     let flushed = (2.0 * terms + 4.0) * FLUSHED + SUBNORMAL_RESULTS;
@@ -584,21 +640,15 @@ pub(crate) fn approximate(a: &Split, b: &Split, dim: usize) -> Option<Approx<'st
     let parts = |norm_sq: f32| Parts::of(norm_bound(norm_sq, dim), dim);
     let (max_a, max_b) = (parts(a.max_norm_sq), parts(b.max_norm_sq));
     let key = key_error_sq(low_mask, a.max_norm_sq, b.max_norm_sq, bound(max_a, max_b));
-    let row_bound_sq = a.norm[..a.rows]
+    let rows = a.norm[..a.rows]
         .iter()
         .map(|&n| bound(Parts::of(n, dim), max_b) + key)
         .collect();
-    let col_bound_sq = b.norm[..b.rows]
+    let cols = b.norm[..b.rows]
         .iter()
         .map(|&n| bound(max_a, Parts::of(n, dim)))
         .collect();
-    Some(Approx {
-        rows,
-        cols,
-        row_bound_sq,
-        col_bound_sq,
-        scan: None,
-    })
+    (rows, cols)
 }
 
 /// [`approximate`] on row-major sets, split into storage this thread keeps
@@ -708,9 +758,10 @@ mod tests {
                 let np = TP.min(b.panels - p0);
                 let mut buf: TileBuf = [[f32::NAN; TC]; TR];
                 tiles.fill(r0, live, p0, np, &mut buf);
+                // With each row's |a|² added, as the pass adds it.
                 for r in 0..live {
                     for c in 0..(np * NB).min(b.rows - p0 * NB) {
-                        out[r0 + r][p0 * NB + c] = buf[r][c];
+                        out[r0 + r][p0 * NB + c] = buf[r][c] + a.norm_sq[r0 + r];
                     }
                 }
             }
