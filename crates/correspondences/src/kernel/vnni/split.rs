@@ -94,6 +94,7 @@ pub(crate) fn usable() -> bool {
         amx::usable()
             && std::arch::is_x86_feature_detected!("avx512bw")
             && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx512bf16")
             && std::arch::x86_64::__cpuid_count(7, 0).edx & (1 << 22) != 0
             && probe_product()
     })
@@ -176,6 +177,7 @@ struct Parts {
 }
 
 impl Parts {
+    #[inline(always)]
     fn of(norm: f64, dim: usize) -> Self {
         let v = BF16_UNIT;
         Self {
@@ -196,16 +198,16 @@ fn norm_bound(sum: f32, dim: usize) -> f64 {
 }
 
 /// The f32 bits of `x` rounded to the nearest bf16 (ties to even; the low
-/// 16 bits zero), `+0` where that is subnormal (the tile unit reads those
-/// as zero); `x` finite and below 2¹²⁷ in magnitude.
+/// 16 bits zero), as `vcvtne2ps2bf16` rounds: a subnormal `x` gives a zero
+/// of its sign (as the tile unit reads subnormals; a normal `x` rounds to a
+/// normal bf16); `x` finite and below 2¹²⁷ in magnitude.
 #[inline(always)]
 fn bf16_round(x: f32) -> u32 {
     let bits = x.to_bits();
-    let rounded = bits.wrapping_add(0x7fff + ((bits >> 16) & 1)) & 0xffff_0000;
-    if rounded & 0x7f80_0000 == 0 {
-        0
+    if bits & 0x7f80_0000 == 0 {
+        bits & 0x8000_0000
     } else {
-        rounded
+        bits.wrapping_add(0x7fff + ((bits >> 16) & 1)) & 0xffff_0000
     }
 }
 
@@ -218,40 +220,30 @@ fn split(x: f32) -> (u32, u32) {
 }
 
 /// [`split`] of 32 values, the bits of their `hi` and `lo` parts into `hi`
-/// and `lo`: the same integer steps on 16 lanes, and one permutation per
-/// 32 parts to keep their upper halves.
-#[target_feature(enable = "avx512f,avx512bw")]
+/// and `lo`: `vcvtne2ps2bf16` rounds as [`bf16_round`] does (tested), 32
+/// values per instruction.
+#[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
 fn split32(x: &[f32; 32], hi: &mut [u16], lo: &mut [u16]) {
     use std::arch::x86_64::*;
     assert!(hi.len() == 32 && lo.len() == 32, "32 parts");
-    let round = |bits: __m512i| {
-        let odd = _mm512_and_si512(_mm512_srli_epi32::<16>(bits), _mm512_set1_epi32(1));
-        let rounded = _mm512_add_epi32(_mm512_add_epi32(bits, _mm512_set1_epi32(0x7fff)), odd);
-        // The exponent lies in the upper half, which the mask keeps.
-        let normal = _mm512_test_epi32_mask(rounded, _mm512_set1_epi32(0x7f80_0000));
-        _mm512_maskz_and_epi32(normal, rounded, _mm512_set1_epi32(0xffff_0000u32 as i32))
-    };
-    // u16 lane 2i + 1 of the first source, then of the second.
-    let upper: [i16; 32] = std::array::from_fn(|i| (2 * i + 1) as i16);
+    // The f32 values of 16 bf16.
+    let widen =
+        |half: __m256i| _mm512_castsi512_ps(_mm512_slli_epi32::<16>(_mm512_cvtepu16_epi32(half)));
     // SAFETY: 16 values at 0 and 16 of `x`, 32 parts stored into `hi` and
-    // `lo` (lengths checked above); the index vector is 64 bytes.
+    // `lo` (lengths checked above).
     unsafe {
-        let upper = _mm512_loadu_si512(upper.as_ptr().cast());
-        let parts = |v: __m512| {
-            let h = round(_mm512_castps_si512(v));
-            let rest = _mm512_sub_ps(v, _mm512_castsi512_ps(h));
-            (h, round(_mm512_castps_si512(rest)))
-        };
-        let (h0, l0) = parts(_mm512_loadu_ps(x.as_ptr()));
-        let (h1, l1) = parts(_mm512_loadu_ps(x.as_ptr().add(16)));
-        _mm512_storeu_si512(
-            hi.as_mut_ptr().cast(),
-            _mm512_permutex2var_epi16(h0, upper, h1),
+        let (x0, x1) = (
+            _mm512_loadu_ps(x.as_ptr()),
+            _mm512_loadu_ps(x.as_ptr().add(16)),
         );
-        _mm512_storeu_si512(
-            lo.as_mut_ptr().cast(),
-            _mm512_permutex2var_epi16(l0, upper, l1),
+        let h: __m512i = std::mem::transmute(_mm512_cvtne2ps_pbh(x1, x0));
+        let (r0, r1) = (
+            _mm512_sub_ps(x0, widen(_mm512_extracti64x4_epi64::<0>(h))),
+            _mm512_sub_ps(x1, widen(_mm512_extracti64x4_epi64::<1>(h))),
         );
+        let l: __m512i = std::mem::transmute(_mm512_cvtne2ps_pbh(r1, r0));
+        _mm512_storeu_si512(hi.as_mut_ptr().cast(), h);
+        _mm512_storeu_si512(lo.as_mut_ptr().cast(), l);
     }
 }
 
@@ -291,7 +283,7 @@ impl Split {
     /// [`Split::refill`]: one loop over the values (which the compiler
     /// vectorises), the squared norms row by row with 16-lane sums, and the
     /// panels transposed from the rows.
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
     fn refill_avx512(&mut self, data: &[f32], dim: usize, as_b: bool) {
         use std::arch::x86_64::*;
         assert!((1..=MAX_DIM).contains(&dim), "split rows of 1 to 32 values");
@@ -391,9 +383,9 @@ impl Split {
                     unsafe {
                         let idx = _mm512_add_epi32(columns, _mm512_set1_epi32(first));
                         let v = _mm512_i32gather_epi32::<2>(idx, rows.as_ptr().cast());
-                        // −2 · v per nonzero half: flip the sign, add one to
-                        // the exponent.
-                        let live = _mm512_test_epi16_mask(v, v);
+                        // −2 · v per half: flip the sign, add one to the
+                        // exponent; zeros (of either sign) give +0.
+                        let live = _mm512_test_epi16_mask(v, _mm512_set1_epi16(0x7fff));
                         let w = _mm512_maskz_add_epi16(live, _mm512_xor_si512(v, sign), one);
                         _mm512_storeu_si512(out.as_mut_ptr().cast(), w);
                     }
@@ -626,29 +618,54 @@ pub(crate) fn approximate(a: &Split, b: &Split, dim: usize) -> Option<Approx<'st
 /// loops vectorise.
 #[target_feature(enable = "avx512f")]
 fn bounds(a: &Split, b: &Split, dim: usize, low_mask: u32) -> (Vec<f64>, Vec<f64>) {
-    // `terms`: the tile's accumulations; `relative`: γ of them, of the
-    // norms' sums and of the final add, doubled for head room.
-    let terms = (3 * 2 * a.pairs + 1) as f64;
-    let relative = 2.0 * (terms + dim as f64 + 4.0) * UNIT;
-    let flushed = (2.0 * terms + 4.0) * FLUSHED + SUBNORMAL_RESULTS;
-    let bound = |x: Parts, y: Parts| {
-        let products = x.hi * y.hi + x.lo * y.hi + x.hi * y.lo;
-        2.0 * (x.err * y.norm + (x.norm + x.err) * y.err + x.lo * y.lo)
-            + relative * (x.norm * x.norm + y.norm * y.norm + 2.0 * products)
-            + flushed
-    };
+    let error = Error::new(a.pairs, dim);
     let parts = |norm_sq: f32| Parts::of(norm_bound(norm_sq, dim), dim);
     let (max_a, max_b) = (parts(a.max_norm_sq), parts(b.max_norm_sq));
-    let key = key_error_sq(low_mask, a.max_norm_sq, b.max_norm_sq, bound(max_a, max_b));
+    let key = key_error_sq(
+        low_mask,
+        a.max_norm_sq,
+        b.max_norm_sq,
+        error.bound(max_a, max_b),
+    );
     let rows = a.norm[..a.rows]
         .iter()
-        .map(|&n| bound(Parts::of(n, dim), max_b) + key)
+        .map(|&n| error.bound(Parts::of(n, dim), max_b) + key)
         .collect();
     let cols = b.norm[..b.rows]
         .iter()
-        .map(|&n| bound(max_a, Parts::of(n, dim)))
+        .map(|&n| error.bound(max_a, Parts::of(n, dim)))
         .collect();
     (rows, cols)
+}
+
+/// The constants of the error analysis (see the module docs) for rows of
+/// `pairs` bf16 pairs in `dim` dimensions.
+struct Error {
+    /// γ of the tile's accumulations, of the norms' sums and of the final
+    /// add, doubled for head room.
+    relative: f64,
+    /// Flushed subnormal products and sums, and subnormal results.
+    flushed: f64,
+}
+
+impl Error {
+    fn new(pairs: usize, dim: usize) -> Self {
+        let terms = (3 * 2 * pairs + 1) as f64;
+        Self {
+            relative: 2.0 * (terms + dim as f64 + 4.0) * UNIT,
+            flushed: (2.0 * terms + 4.0) * FLUSHED + SUBNORMAL_RESULTS,
+        }
+    }
+
+    /// The bound on the value of a row of `a` with parts `x` and a row of
+    /// `b` with parts `y`.
+    #[inline(always)]
+    fn bound(&self, x: Parts, y: Parts) -> f64 {
+        let products = x.hi * y.hi + x.lo * y.hi + x.hi * y.lo;
+        2.0 * (x.err * y.norm + (x.norm + x.err) * y.err + x.lo * y.lo)
+            + self.relative * (x.norm * x.norm + y.norm * y.norm + 2.0 * products)
+            + self.flushed
+    }
 }
 
 /// [`approximate`] on row-major sets, split into storage this thread keeps
@@ -723,7 +740,10 @@ mod tests {
             for part in [hi, lo] {
                 assert_eq!(part & 0xffff, 0, "{x:e}: not a bf16");
                 let exponent = part & 0x7f80_0000;
-                assert!(part == 0 || exponent != 0, "{x:e}: subnormal part kept");
+                assert!(
+                    part << 1 == 0 || exponent != 0,
+                    "{x:e}: subnormal part kept"
+                );
             }
             let (h, l) = (f64::from(f32::from_bits(hi)), f64::from(f32::from_bits(lo)));
             let x64 = f64::from(x);
@@ -737,6 +757,30 @@ mod tests {
             assert!(h.abs() <= (1.0 + v) * a, "{x:e}: hi");
             assert!(l.abs() <= v * (1.0 + v) * a + FLUSHED, "{x:e}: lo");
             assert!(delta.abs() <= v * v * a + 2.0 * FLUSHED, "{x:e}: δ");
+        }
+    }
+
+    /// The 32-value split gives the scalar one's bits, on every test value
+    /// (halfway cases, subnormals, signed zeros included).
+    #[test]
+    fn split32_equals_the_scalar_split() {
+        if !usable() {
+            return;
+        }
+        let mut v = values();
+        v.resize(v.len().div_ceil(32) * 32, 0.5);
+        for x in v.chunks_exact(32) {
+            let (mut hi, mut lo) = ([0u16; 32], [0u16; 32]);
+            // SAFETY: `usable` requires AVX-512F/BW and AVX512-BF16.
+            unsafe { split32(x.try_into().expect("32"), &mut hi, &mut lo) };
+            for (k, &y) in x.iter().enumerate() {
+                let (h, l) = split(y);
+                assert_eq!(
+                    (u32::from(hi[k]) << 16, u32::from(lo[k]) << 16),
+                    (h, l),
+                    "{y:e}"
+                );
+            }
         }
     }
 
