@@ -7,12 +7,14 @@
 //! row and per column ([`Approx`]); [`crate::matcher`] uses them only to find
 //! candidates and re-checks every decision whose margin is below the bound
 //! with exact distances, so the final result equals the naive reference.
-//! Two sources of distances share the tiles and updates below
-//! ([`pass_core`] over a [`Tiles`]): the quantised passes of [`vnni`]
-//! (int16 codes, the default, or int8 codes, on AVX-512 VNNI, on AVX-VNNI
-//! where AVX-512 is missing, int8 on AMX tiles where the process can use
-//! them; bounds from the quantisation errors) where the CPU has them, and
-//! the f32 kernel otherwise (bound [`error_bound_sq`], rounding only).
+//! Three sources of distances share the tiles and updates below
+//! ([`pass_core`] over a [`Tiles`]): the split-bf16 pass on AMX-BF16 tiles
+//! (`vnni::split`, the default where the process can use them), the
+//! quantised passes of [`vnni`] (int16 codes, the default elsewhere, or
+//! int8 codes, on AVX-512 VNNI, on AVX-VNNI where AVX-512 is missing, int8
+//! on AMX tiles where the process can use them; bounds from the
+//! quantisation errors) where the CPU has them, and the f32 kernel
+//! otherwise (bound [`error_bound_sq`], rounding only).
 //!
 //! Layout: `b` is packed into panels of `NB = 16` rows stored `[k][16]` and
 //! scaled by −2, with `|b|²` as the accumulators' start, so a dot product
@@ -1116,15 +1118,35 @@ impl Isa for Avx512 {
     }
 }
 
-/// [`Isa::tile_update`] in one sweep over the tile: the column tops of all
-/// `TP` panels stay in registers (24 of 32) while each row's lanes pass
-/// through, so every distance is loaded once and no state goes back to
-/// memory inside the tile. Same updates in the same order as
-/// [`row_update_avx512`] and [`col_update_avx512`]; partial tiles use those.
+/// [`Isa::tile_update`] in one sweep over the tile: the column tops of its
+/// `np ≤ TP` panels stay in registers (up to 24 of 32) while each row's
+/// lanes pass through, so every distance is loaded once and no state goes
+/// back to memory inside the tile. Same updates in the same order as
+/// [`row_update_avx512`] and [`col_update_avx512`]. One compiled copy per
+/// panel count ([`sweep_avx512`]), so partial tiles (the last of a row of
+/// tiles when `b`'s panels are not a multiple of `TP`) sweep too.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
 fn tile_update_avx512(tile: TileUpdate, lanes: &mut [RowLanes; TR], cols: &mut ColTops) {
+    match tile.np {
+        1 => sweep_avx512::<1>(tile, lanes, cols),
+        2 => sweep_avx512::<2>(tile, lanes, cols),
+        3 => sweep_avx512::<3>(tile, lanes, cols),
+        4 => sweep_avx512::<4>(tile, lanes, cols),
+        5 => sweep_avx512::<5>(tile, lanes, cols),
+        6 => sweep_avx512::<6>(tile, lanes, cols),
+        7 => sweep_avx512::<7>(tile, lanes, cols),
+        TP => sweep_avx512::<TP>(tile, lanes, cols),
+        _ => unreachable!("tiles have 1 to TP panels"),
+    }
+}
+
+/// [`tile_update_avx512`] for tiles of `NP` panels (`tile.np == NP`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn sweep_avx512<const NP: usize>(tile: TileUpdate, lanes: &mut [RowLanes; TR], cols: &mut ColTops) {
     use std::arch::x86_64::*;
     let TileUpdate {
         buf,
@@ -1135,35 +1157,30 @@ fn tile_update_avx512(tile: TileUpdate, lanes: &mut [RowLanes; TR], cols: &mut C
         low_mask,
         row_terms,
     } = tile;
-    let base = p0 * NB;
-    let span = base..base + TC;
-    if np != TP {
-        tile_update_steps::<Avx512>(tile, lanes, cols);
-        return;
-    }
+    assert!(np == NP && NP <= TP, "tile of NP panels");
+    let span = p0 * NB..(p0 + NP) * NB;
     let row_terms = row_terms.map(|t| &t[..live]);
-    let first: &mut [f32; TC] = (&mut cols.first_sq[span.clone()]).try_into().expect("tile");
-    let second: &mut [f32; TC] = (&mut cols.second_sq[span.clone()])
-        .try_into()
-        .expect("tile");
-    let index: &mut [u32; TC] = (&mut cols.index[span]).try_into().expect("tile");
+    let first: &mut [f32] = &mut cols.first_sq[span.clone()];
+    let second: &mut [f32] = &mut cols.second_sq[span.clone()];
+    let index: &mut [u32] = &mut cols.index[span];
     let keep = _mm512_set1_epi32(!low_mask as i32);
-    // SAFETY: `first`, `second`, `index` and every row of `buf` hold TC =
-    // TP · NB values, read and written at q · NB .. (q + 1) · NB, q < TP;
-    // the lane arrays hold NB values each.
+    // SAFETY: `first`, `second` and `index` hold NP · NB values (the spans
+    // above; out of range panics), every row of `buf` TC ≥ NP · NB, read
+    // and written at q · NB .. (q + 1) · NB, q < NP; the lane arrays hold
+    // NB values each.
     unsafe {
-        let mut c1: [__m512; TP] =
+        let mut c1: [__m512; NP] =
             std::array::from_fn(|q| _mm512_loadu_ps(first.as_ptr().add(q * NB)));
-        let mut c2: [__m512; TP] =
+        let mut c2: [__m512; NP] =
             std::array::from_fn(|q| _mm512_loadu_ps(second.as_ptr().add(q * NB)));
-        let mut ci: [__m512i; TP] =
+        let mut ci: [__m512i; NP] =
             std::array::from_fn(|q| _mm512_loadu_si512(index.as_ptr().add(q * NB).cast()));
         for (r, (lane, row)) in lanes.iter_mut().zip(buf).enumerate().take(live) {
             let mut v1 = _mm512_loadu_ps(lane.v1.as_ptr());
             let mut v2 = _mm512_loadu_ps(lane.v2.as_ptr());
             let iv = _mm512_set1_epi32((r0 + r) as i32);
             let term = row_terms.map(|t| _mm512_set1_ps(t[r]));
-            for q in 0..TP {
+            for q in 0..NP {
                 let x = _mm512_loadu_ps(row.as_ptr().add(q * NB));
                 let k = _mm512_castsi512_ps(_mm512_ternarylogic_epi32::<0xEA>(
                     _mm512_castps_si512(x),
@@ -1182,7 +1199,7 @@ fn tile_update_avx512(tile: TileUpdate, lanes: &mut [RowLanes; TR], cols: &mut C
             _mm512_storeu_ps(lane.v1.as_mut_ptr(), v1);
             _mm512_storeu_ps(lane.v2.as_mut_ptr(), v2);
         }
-        for q in 0..TP {
+        for q in 0..NP {
             _mm512_storeu_ps(first.as_mut_ptr().add(q * NB), c1[q]);
             _mm512_storeu_ps(second.as_mut_ptr().add(q * NB), c2[q]);
             _mm512_storeu_si512(index.as_mut_ptr().add(q * NB).cast(), ci[q]);

@@ -123,10 +123,11 @@ pub enum FirstPass {
     /// (Intel client CPUs since Alder Lake), where the CPU has it (else
     /// f32): twice the f32 rate, error bound about 5e-4 on unit rows, so
     /// few re-checks even on SURF descriptors; columns that need one are
-    /// scanned again in int16 first. The default: about 1.4 times faster
-    /// than `f32` on random 500 × 500 rows and 1.1 to 1.2 times on the
-    /// rendered pair; on AVX-VNNI (measured here with AVX-512 set aside)
-    /// about 1.3 and 1.1 times faster than the AVX2 `f32` kernel.
+    /// scanned again in int16 first. What the default (`bf16`) takes where
+    /// the CPU lacks AMX-BF16: about 1.4 times faster than `f32` on random
+    /// 500 × 500 rows and 1.1 to 1.2 times on the rendered pair; on
+    /// AVX-VNNI (measured here with AVX-512 set aside) about 1.3 and 1.1
+    /// times faster than the AVX2 `f32` kernel.
     Int16,
     /// Each value split into two bfloat16 numbers (`x ≈ hi + lo`, 16
     /// significant bits) and three products `hi·hi + lo·hi + hi·lo` taken

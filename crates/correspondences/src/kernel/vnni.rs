@@ -70,7 +70,9 @@
 //! Intel AMX ([`amx`]), the same int8 integers come from tile
 //! multiplications instead; row scans stay on AVX-512 VNNI. Packings can be
 //! made once per set ([`Prepared`]) for matching one image against many;
-//! they are the same on every engine.
+//! they are the same on every engine. The split-bf16 pass ([`split`]) is
+//! not quantised but shares the AMX set-up ([`amx::usable`], the tile
+//! configuration) and lives here for that.
 
 use std::borrow::Cow;
 
