@@ -267,10 +267,15 @@ fn exact_distance_sq_avx512(a: &[f32], b: &[f32]) -> f64 {
             acc = _mm512_add_pd(acc, _mm512_mul_pd(d, d));
         }
     }
-    let mut p = [0.0f64; 8];
-    // SAFETY: eight f64 into an array of eight.
-    unsafe { _mm512_storeu_pd(p.as_mut_ptr(), acc) };
-    ((p[0] + p[4]) + (p[1] + p[5])) + ((p[2] + p[6]) + (p[3] + p[7]))
+    // ((p0 + p4) + (p1 + p5)) + ((p2 + p6) + (p3 + p7)) in registers: the
+    // halves' sum holds the four inner sums, then pairs, then the total.
+    let q = _mm256_add_pd(
+        _mm512_castpd512_pd256(acc),
+        _mm512_extractf64x4_pd::<1>(acc),
+    );
+    let (lo, hi) = (_mm256_castpd256_pd128(q), _mm256_extractf128_pd::<1>(q));
+    let pairs = _mm_add_pd(_mm_unpacklo_pd(lo, hi), _mm_unpackhi_pd(lo, hi));
+    _mm_cvtsd_f64(_mm_add_sd(pairs, _mm_unpackhi_pd(pairs, pairs)))
 }
 
 /// The approximate pass's results: every row's top two (and bound on the

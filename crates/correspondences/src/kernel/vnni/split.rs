@@ -627,14 +627,16 @@ fn bounds(a: &Split, b: &Split, dim: usize, low_mask: u32) -> (Vec<f64>, Vec<f64
         b.max_norm_sq,
         error.bound(max_a, max_b),
     );
-    let rows = a.norm[..a.rows]
-        .iter()
-        .map(|&n| error.bound(Parts::of(n, dim), max_b) + key)
-        .collect();
-    let cols = b.norm[..b.rows]
-        .iter()
-        .map(|&n| error.bound(max_a, Parts::of(n, dim)))
-        .collect();
+    // Plain loops over preallocated values, which the compiler vectorises
+    // (it keeps a closure in `map` out of line here).
+    let mut rows = vec![0.0; a.rows];
+    for (out, &n) in rows.iter_mut().zip(&a.norm[..a.rows]) {
+        *out = error.bound(Parts::of(n, dim), max_b) + key;
+    }
+    let mut cols = vec![0.0; b.rows];
+    for (out, &n) in cols.iter_mut().zip(&b.norm[..b.rows]) {
+        *out = error.bound(max_a, Parts::of(n, dim));
+    }
     (rows, cols)
 }
 
