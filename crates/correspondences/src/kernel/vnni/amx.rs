@@ -45,10 +45,10 @@ use super::{GROUP, NB, Panels, TR, TileBuf, Tiles};
 const CHUNK: usize = 64;
 
 /// Row bytes of the tile buffer (`TC` f32), the stride of the stores.
-const BUF_STRIDE: usize = TC * 4;
+pub(crate) const BUF_STRIDE: usize = TC * 4;
 
 /// Rows of the lower block of a tile of the pass.
-const LOW: usize = TR - NB;
+pub(crate) const LOW: usize = TR - NB;
 
 /// The tiles: accumulators (16 and 8 rows × 16 i32) of an even and an odd
 /// panel, the rows of `a` (16 and 8), the two panels' code rows.
@@ -205,12 +205,58 @@ pub(crate) fn fits(groups: usize) -> bool {
     groups * GROUP <= CHUNK || (groups * GROUP).is_multiple_of(CHUNK)
 }
 
+/// 64 bytes of palette-1 tile configuration (`ldtilecfg`'s operand).
+#[repr(C, align(64))]
+pub(crate) struct Palette([u8; 64]);
+
+impl Palette {
+    /// Tiles `(t, rows, colsb)`: tile `t` of `rows ≤ 16` rows of `colsb ≤
+    /// 64` bytes; the others unused.
+    pub(crate) fn new(shapes: &[(u8, usize, usize)]) -> Self {
+        let mut bytes = [0u8; 64];
+        bytes[0] = 1;
+        for &(tile, rows, colsb) in shapes {
+            assert!(
+                tile < 8 && rows <= 16 && colsb <= 64,
+                "a palette-1 tile shape"
+            );
+            let t = usize::from(tile);
+            bytes[16 + 2 * t..18 + 2 * t].copy_from_slice(&(colsb as u16).to_le_bytes());
+            bytes[48 + t] = rows as u8;
+        }
+        Self(bytes)
+    }
+
+    /// Configures this thread's tiles until the guard drops (`tilerelease`,
+    /// also on unwinding).
+    ///
+    /// # Safety
+    /// AMX-TILE is present, enabled by the OS and granted to the process.
+    pub(crate) unsafe fn load(&self) -> Configured<'_> {
+        // SAFETY: AMX-TILE is usable (the caller's promise); the bytes are
+        // a valid palette-1 configuration (checked shapes, reserved bytes
+        // zero).
+        unsafe { asm!("ldtilecfg [{}]", in(reg) self.0.as_ptr(), options(nostack)) };
+        Configured(std::marker::PhantomData)
+    }
+}
+
+/// This thread's tiles, configured from a [`Palette`]; released on drop.
+pub(crate) struct Configured<'p>(std::marker::PhantomData<&'p Palette>);
+
+impl Drop for Configured<'_> {
+    fn drop(&mut self) {
+        // SAFETY: AMX-TILE is usable (the promise made when loading);
+        // tilerelease only resets the tile state.
+        unsafe { asm!("tilerelease", options(nostack)) };
+    }
+}
+
 /// A palette-1 tile configuration for rows of `groups` groups of four code
 /// bytes (taken in `chunks` chunks of `chunk` bytes), loaded for the
 /// lifetime of a [`Loaded`] guard ([`TileConfig::load`]).
-#[repr(C, align(64))]
 pub(crate) struct TileConfig {
-    bytes: [u8; 64],
+    palette: Palette,
     chunk: usize,
     chunks: usize,
 }
@@ -223,23 +269,18 @@ impl TileConfig {
         }
         let k = groups * GROUP;
         let chunk = k.min(CHUNK);
-        let mut bytes = [0u8; 64];
-        bytes[0] = 1;
-        let mut set = |tile: u8, rows: usize, colsb: usize| {
-            let t = usize::from(tile);
-            bytes[16 + 2 * t..18 + 2 * t].copy_from_slice(&(colsb as u16).to_le_bytes());
-            bytes[48 + t] = rows as u8;
-        };
-        for (hi, lo) in [(C_HI, C_LO), (C_HI_ODD, C_LO_ODD)] {
-            set(hi, NB, NB * 4);
-            set(lo, LOW, NB * 4);
-        }
-        set(A_HI, NB, chunk);
-        set(A_LO, LOW, chunk);
-        set(B_EVEN, chunk / GROUP, NB * GROUP);
-        set(B_ODD, chunk / GROUP, NB * GROUP);
+        let palette = Palette::new(&[
+            (C_HI, NB, NB * 4),
+            (C_LO, LOW, NB * 4),
+            (C_HI_ODD, NB, NB * 4),
+            (C_LO_ODD, LOW, NB * 4),
+            (A_HI, NB, chunk),
+            (A_LO, LOW, chunk),
+            (B_EVEN, chunk / GROUP, NB * GROUP),
+            (B_ODD, chunk / GROUP, NB * GROUP),
+        ]);
         Some(Self {
-            bytes,
+            palette,
             chunk,
             chunks: k / chunk,
         })
@@ -258,43 +299,18 @@ impl TileConfig {
     /// # Safety
     /// AMX-TILE is present, enabled by the OS and granted to the process.
     unsafe fn load_unchecked(&self) -> Loaded<'_> {
-        // SAFETY: AMX-TILE is usable (the caller's promise); the 64 bytes
-        // are a valid palette-1 configuration (rows ≤ 16, colsb ≤ 64,
-        // reserved bytes zero).
-        unsafe { load_config(&self.bytes) };
-        Loaded(self)
+        Loaded {
+            config: self,
+            // SAFETY: the caller's promise.
+            _tiles: unsafe { self.palette.load() },
+        }
     }
-}
-
-/// Configures this thread's tiles from 64 bytes of palette-1 configuration
-/// (`ldtilecfg`).
-///
-/// # Safety
-/// AMX-TILE is present, enabled by the OS and granted to the process, and
-/// `bytes` is a valid configuration (rows ≤ 16, colsb ≤ 64, reserved bytes
-/// zero).
-pub(crate) unsafe fn load_config(bytes: &[u8; 64]) {
-    // SAFETY: the caller's promises.
-    unsafe { asm!("ldtilecfg [{}]", in(reg) bytes.as_ptr(), options(nostack)) };
-}
-
-/// Resets this thread's tile state (`tilerelease`).
-///
-/// # Safety
-/// AMX-TILE is present, enabled by the OS and granted to the process.
-pub(crate) unsafe fn release() {
-    // SAFETY: the caller's promise; tilerelease only resets the tile state.
-    unsafe { asm!("tilerelease", options(nostack)) };
 }
 
 /// Tiles configured by a [`TileConfig`]; released on drop.
-pub(crate) struct Loaded<'c>(&'c TileConfig);
-
-impl Drop for Loaded<'_> {
-    fn drop(&mut self) {
-        // SAFETY: AMX-TILE is usable (checked when loading).
-        unsafe { release() };
-    }
+pub(crate) struct Loaded<'c> {
+    config: &'c TileConfig,
+    _tiles: Configured<'c>,
 }
 
 /// Loads tile `$t` with rows of `$stride` bytes from `$ptr`.
@@ -438,7 +454,7 @@ impl Tiles for AmxTiles<'_> {
 
     #[inline(always)]
     fn fill(&mut self, r0: usize, live: usize, p0: usize, np: usize, buf: &mut TileBuf) {
-        let (a, b, config) = (self.a, self.b, self.config.0);
+        let (a, b, config) = (self.a, self.b, self.config.config);
         let k = a.groups * GROUP;
         let panel_len = b.groups * NB * GROUP;
         assert!(

@@ -57,16 +57,11 @@ use super::super::{
     Approx, Avx512, ColTops, EMPTY_ROW, NB, RowTop, TC, TR, TileBuf, Tiles, key_error_sq, key_mask,
     pass_core,
 };
-use super::{MAX_NORM_SQ, SUBNORMAL_RESULTS, TINY, UNIT, amx};
+use super::amx::{self, BUF_STRIDE, LOW};
+use super::{MAX_NORM_SQ, SUBNORMAL_RESULTS, TINY, UNIT};
 
 /// The most values a row may have: one tile row of 64 bytes of bf16.
 pub(crate) const MAX_DIM: usize = 32;
-
-/// Rows of the lower block of a tile of the pass.
-const LOW: usize = TR - NB;
-
-/// Row bytes of the tile buffer (`TC` f32), the stride of the stores.
-const BUF_STRIDE: usize = TC * 4;
 
 /// The tiles: accumulators of the 16-row and the 8-row block, hi and lo
 /// rows of both blocks of `a`, hi and lo code rows of one panel of `b`.
@@ -115,14 +110,14 @@ fn probe_product() -> bool {
     }
     let mut buf: TileBuf = [[0.0; TC]; TR];
     {
-        let config = TileConfig::new(sa.pairs);
+        let config = palette(sa.pairs);
         // SAFETY: AMX-TILE is usable (checked by the caller), and so
         // AMX-BF16 (checked just before) and AVX-512F.
-        let loaded = unsafe { config.load_unchecked() };
+        let loaded = unsafe { config.load() };
         let mut tiles = SplitTiles {
             a: &sa,
             b: &sb,
-            _config: &loaded,
+            _tiles: &loaded,
         };
         tiles.fill(0, TR, 0, 3, &mut buf);
     }
@@ -409,54 +404,19 @@ impl Split {
     }
 }
 
-/// A palette-1 tile configuration for rows of `pairs` bf16 pairs, loaded
-/// for the lifetime of a [`Loaded`] guard.
-#[repr(C, align(64))]
-struct TileConfig {
-    bytes: [u8; 64],
-}
-
-impl TileConfig {
-    fn new(pairs: usize) -> Self {
-        let mut bytes = [0u8; 64];
-        bytes[0] = 1;
-        let mut set = |tile: u8, rows: usize, colsb: usize| {
-            let t = usize::from(tile);
-            bytes[16 + 2 * t..18 + 2 * t].copy_from_slice(&(colsb as u16).to_le_bytes());
-            bytes[48 + t] = rows as u8;
-        };
-        set(C_HI, NB, NB * 4);
-        set(C_LO, LOW, NB * 4);
-        set(A_HI16, NB, pairs * 4);
-        set(A_LO16, NB, pairs * 4);
-        set(A_HI8, LOW, pairs * 4);
-        set(A_LO8, LOW, pairs * 4);
-        set(B_HI, pairs, NB * 4);
-        set(B_LO, pairs, NB * 4);
-        Self { bytes }
-    }
-
-    /// Configures this thread's tiles until the guard drops.
-    ///
-    /// # Safety
-    /// AMX-TILE is present, enabled by the OS and granted to the process.
-    unsafe fn load_unchecked(&self) -> Loaded<'_> {
-        // SAFETY: AMX-TILE is usable (the caller's promise); the 64 bytes
-        // are a valid palette-1 configuration (rows ≤ 16, colsb ≤ 64,
-        // reserved bytes zero).
-        unsafe { amx::load_config(&self.bytes) };
-        Loaded(std::marker::PhantomData)
-    }
-}
-
-/// Tiles configured by a [`TileConfig`]; released on drop.
-struct Loaded<'c>(std::marker::PhantomData<&'c TileConfig>);
-
-impl Drop for Loaded<'_> {
-    fn drop(&mut self) {
-        // SAFETY: AMX-TILE is usable (the promise of `load_unchecked`).
-        unsafe { amx::release() };
-    }
+/// The palette for rows of `pairs` bf16 pairs (the tiles of the module
+/// docs).
+fn palette(pairs: usize) -> amx::Palette {
+    amx::Palette::new(&[
+        (C_HI, NB, NB * 4),
+        (C_LO, LOW, NB * 4),
+        (A_HI16, NB, pairs * 4),
+        (A_LO16, NB, pairs * 4),
+        (A_HI8, LOW, pairs * 4),
+        (A_LO8, LOW, pairs * 4),
+        (B_HI, pairs, NB * 4),
+        (B_LO, pairs, NB * 4),
+    ])
 }
 
 /// The split tiles for [`pass_core`]; the tiles must be configured for
@@ -464,7 +424,7 @@ impl Drop for Loaded<'_> {
 struct SplitTiles<'a> {
     a: &'a Split,
     b: &'a Split,
-    _config: &'a Loaded<'a>,
+    _tiles: &'a amx::Configured<'a>,
 }
 
 impl Tiles for SplitTiles<'_> {
@@ -529,47 +489,34 @@ impl Tiles for SplitTiles<'_> {
                 let norms = b.norm_sq[p * NB..].as_ptr();
                 let codes_hi = b.panel_hi[p * panel_len..].as_ptr();
                 let codes_lo = b.panel_lo[p * panel_len..].as_ptr();
+                asm!(
+                    "tileloadd tmm0, [{n} + {zero}*1]",
+                    "tileloadd tmm6, [{h} + {s}*1]",
+                    "tileloadd tmm7, [{l} + {s}*1]",
+                    "tdpbf16ps tmm0, tmm2, tmm6",
+                    "tdpbf16ps tmm0, tmm3, tmm6",
+                    "tdpbf16ps tmm0, tmm2, tmm7",
+                    "tilestored [{o} + {os}*1], tmm0",
+                    n = in(reg) norms,
+                    zero = in(reg) 0usize,
+                    h = in(reg) codes_hi,
+                    l = in(reg) codes_lo,
+                    s = in(reg) NB * 4,
+                    o = in(reg) out_hi.add(q * NB),
+                    os = in(reg) BUF_STRIDE,
+                    options(nostack),
+                );
                 if lower {
-                    // The two blocks' accumulations interleaved: two
-                    // independent chains in the tile unit.
+                    // The 8-row block with the same panel rows.
                     asm!(
-                        "tileloadd tmm0, [{n} + {zero}*1]",
                         "tileloadd tmm1, [{n} + {zero}*1]",
-                        "tileloadd tmm6, [{h} + {s}*1]",
-                        "tileloadd tmm7, [{l} + {s}*1]",
-                        "tdpbf16ps tmm0, tmm2, tmm6",
                         "tdpbf16ps tmm1, tmm4, tmm6",
-                        "tdpbf16ps tmm0, tmm3, tmm6",
                         "tdpbf16ps tmm1, tmm5, tmm6",
-                        "tdpbf16ps tmm0, tmm2, tmm7",
                         "tdpbf16ps tmm1, tmm4, tmm7",
-                        "tilestored [{o} + {os}*1], tmm0",
-                        "tilestored [{o2} + {os}*1], tmm1",
+                        "tilestored [{o} + {os}*1], tmm1",
                         n = in(reg) norms,
                         zero = in(reg) 0usize,
-                        h = in(reg) codes_hi,
-                        l = in(reg) codes_lo,
-                        s = in(reg) NB * 4,
-                        o = in(reg) out_hi.add(q * NB),
-                        o2 = in(reg) out_lo.add(q * NB),
-                        os = in(reg) BUF_STRIDE,
-                        options(nostack),
-                    );
-                } else {
-                    asm!(
-                        "tileloadd tmm0, [{n} + {zero}*1]",
-                        "tileloadd tmm6, [{h} + {s}*1]",
-                        "tileloadd tmm7, [{l} + {s}*1]",
-                        "tdpbf16ps tmm0, tmm2, tmm6",
-                        "tdpbf16ps tmm0, tmm3, tmm6",
-                        "tdpbf16ps tmm0, tmm2, tmm7",
-                        "tilestored [{o} + {os}*1], tmm0",
-                        n = in(reg) norms,
-                        zero = in(reg) 0usize,
-                        h = in(reg) codes_hi,
-                        l = in(reg) codes_lo,
-                        s = in(reg) NB * 4,
-                        o = in(reg) out_hi.add(q * NB),
+                        o = in(reg) out_lo.add(q * NB),
                         os = in(reg) BUF_STRIDE,
                         options(nostack),
                     );
@@ -690,13 +637,13 @@ pub(crate) fn approximate_rows(a: &[f32], b: &[f32], dim: usize) -> Option<Appro
 /// [`pass_core`] on the split tiles with the AVX-512 tile updates.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
 fn run(a: &Split, b: &Split, rows: &mut [RowTop], cols: &mut ColTops) {
-    let config = TileConfig::new(a.pairs);
+    let config = palette(a.pairs);
     // SAFETY: the pass is usable (the caller checked), so AMX-TILE is.
-    let loaded = unsafe { config.load_unchecked() };
+    let loaded = unsafe { config.load() };
     let mut tiles = SplitTiles {
         a,
         b,
-        _config: &loaded,
+        _tiles: &loaded,
     };
     pass_core::<_, Avx512>(&mut tiles, rows, cols);
 }
@@ -788,14 +735,14 @@ mod tests {
 
     /// Every distance the tiles of a pass of `a` against `b` hold.
     fn all_values(a: &Split, b: &Split) -> Vec<Vec<f32>> {
-        let config = TileConfig::new(a.pairs);
+        let config = palette(a.pairs);
         assert!(usable());
         // SAFETY: usable (asserted just above).
-        let loaded = unsafe { config.load_unchecked() };
+        let loaded = unsafe { config.load() };
         let mut tiles = SplitTiles {
             a,
             b,
-            _config: &loaded,
+            _tiles: &loaded,
         };
         let mut out = vec![vec![0.0; b.rows]; a.rows];
         for r0 in (0..a.rows).step_by(TR) {
