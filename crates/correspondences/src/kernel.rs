@@ -730,6 +730,14 @@ trait Isa {
     fn reduce(l: &RowLanes, low_mask: u32) -> RowTop {
         reduce_lanes(l, low_mask)
     }
+    /// [`Isa::reduce`] of every row of `lanes` into `out` (the same
+    /// length).
+    #[inline(always)]
+    fn reduce_rows(lanes: &[RowLanes], low_mask: u32, out: &mut [RowTop]) {
+        for (l, top) in lanes.iter().zip(out) {
+            *top = Self::reduce(l, low_mask);
+        }
+    }
 }
 
 /// [`Isa::tile_update`] one [`Isa::row_update`] and [`Isa::col_update`] at
@@ -1121,6 +1129,12 @@ impl Isa for Avx512 {
         // SAFETY: as in `row_update`.
         unsafe { reduce_avx512(l, low_mask) }
     }
+
+    #[inline(always)]
+    fn reduce_rows(lanes: &[RowLanes], low_mask: u32, out: &mut [RowTop]) {
+        // SAFETY: as in `row_update`.
+        unsafe { reduce_rows_avx512(lanes, low_mask, out) }
+    }
 }
 
 /// [`Isa::tile_update`] in one sweep over the tile: the column tops of its
@@ -1259,32 +1273,64 @@ fn dots_avx512<const MR: usize, const NP: usize>(
 #[target_feature(enable = "avx512f")]
 #[inline]
 fn reduce_avx512(l: &RowLanes, low_mask: u32) -> RowTop {
+    let [top] = reduce_lockstep_avx512([l], low_mask);
+    top
+}
+
+/// [`reduce_avx512`] of every row, eight at a time: their minima are
+/// independent chains the core overlaps (one row's three minima depend on
+/// each other; four at a time measured 5 % slower on the 500 × 500 pass,
+/// one at a time 10 %).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn reduce_rows_avx512(lanes: &[RowLanes], low_mask: u32, out: &mut [RowTop]) {
+    assert_eq!(lanes.len(), out.len(), "one top per row");
+    let (groups, rest) = lanes.as_chunks::<8>();
+    let (out_groups, out_rest) = out.as_chunks_mut::<8>();
+    for (l, o) in groups.iter().zip(out_groups) {
+        *o = reduce_lockstep_avx512(std::array::from_fn(|k| &l[k]), low_mask);
+    }
+    for (l, o) in rest.iter().zip(out_rest) {
+        *o = reduce_avx512(l, low_mask);
+    }
+}
+
+/// [`reduce_avx512`] of `N` rows in lockstep: each rank's `N` minima are
+/// taken before any row's next step.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn reduce_lockstep_avx512<const N: usize>(rows: [&RowLanes; N], low_mask: u32) -> [RowTop; N] {
     use std::arch::x86_64::*;
-    let mut v = [f32::INFINITY; 3];
-    let mut idx = [None; 2];
+    let mut tops = [EMPTY_ROW; N];
+    let mut done = [false; N];
     // SAFETY: every pointer is to a whole 16-element array.
     unsafe {
-        let mut v1 = _mm512_loadu_ps(l.v1.as_ptr());
-        let v2 = _mm512_loadu_ps(l.v2.as_ptr());
+        let mut v1: [__m512; N] = std::array::from_fn(|k| _mm512_loadu_ps(rows[k].v1.as_ptr()));
+        let v2: [__m512; N] = std::array::from_fn(|k| _mm512_loadu_ps(rows[k].v2.as_ptr()));
         for rank in 0..3 {
-            let g = _mm512_reduce_min_ps(v1);
-            let bits = u32::from(_mm512_cmpeq_ps_mask(v1, _mm512_set1_ps(g)));
-            v[rank] = g;
-            if bits == 0 {
-                break;
+            let g: [f32; N] = std::array::from_fn(|k| _mm512_reduce_min_ps(v1[k]));
+            for k in 0..N {
+                if done[k] {
+                    continue;
+                }
+                let bits = u32::from(_mm512_cmpeq_ps_mask(v1[k], _mm512_set1_ps(g[k])));
+                tops[k].value_sq[rank] = g[k];
+                if bits == 0 {
+                    done[k] = true;
+                    continue;
+                }
+                let c = bits.trailing_zeros() as usize;
+                if rank < 2 {
+                    tops[k].index[rank] = key_column(g[k], c, low_mask);
+                }
+                let sel = (1u32 << c) as __mmask16;
+                v1[k] = _mm512_mask_blend_ps(sel, v1[k], v2[k]);
             }
-            let c = bits.trailing_zeros() as usize;
-            if rank < 2 {
-                idx[rank] = key_column(g, c, low_mask);
-            }
-            let sel = (1u32 << c) as __mmask16;
-            v1 = _mm512_mask_blend_ps(sel, v1, v2);
         }
     }
-    RowTop {
-        value_sq: v,
-        index: idx,
-    }
+    tops
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -1478,12 +1524,12 @@ fn pass_core<T: Tiles, I: Isa>(tiles: &mut T, rows: &mut [RowTop], cols: &mut Co
             };
             I::tile_update(tile, &mut lanes, cols);
         }
-        for (r, l) in lanes.iter().enumerate().take(live) {
-            let mut top = I::reduce(l, low_mask);
-            if let Some(t) = tiles.row_terms(r0, live) {
-                top.value_sq = top.value_sq.map(|v| v + t[r]);
+        let tops = &mut rows[r0..r0 + live];
+        I::reduce_rows(&lanes[..live], low_mask, tops);
+        if let Some(t) = tiles.row_terms(r0, live) {
+            for (top, &t) in tops.iter_mut().zip(t) {
+                top.value_sq = top.value_sq.map(|v| v + t);
             }
-            rows[r0 + r] = top;
         }
     }
 }
@@ -1835,6 +1881,58 @@ mod tests {
             assert_eq!(packed.data[at], -2.0 * b[j * dim + k]);
             let want: Vec<f32> = a.chunks_exact(dim).map(norm_sq).collect();
             assert_eq!(na, want);
+        }
+    }
+
+    /// The AVX-512 merges of the lanes (one row, and eight in lockstep
+    /// with the rest one by one) give the portable merge's values, bit for
+    /// bit, and columns: on rows with ties across lanes and infinite lanes,
+    /// for row counts around the groups of eight. (Lanes never hold NaN,
+    /// the key of an infinite padding distance: the updates' minima keep
+    /// the lane's value against a NaN.)
+    #[test]
+    fn lane_merges_equal_the_portable_one() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !std::arch::is_x86_feature_detected!("avx512f") {
+                return;
+            }
+            let mut state = 7u64;
+            let mut next = move || {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (state >> 33) as u32
+            };
+            let low_mask = 31;
+            let lanes: Vec<RowLanes> = (0..21u32)
+                .map(|r| {
+                    let key = |x: u32| match x % 7 {
+                        0 => f32::INFINITY,
+                        // Few distinct values: ties across lanes.
+                        _ => f32::from_bits((((x >> 8) % 4 + 60) << 24) | (x % 32) | (r % 2)),
+                    };
+                    let mut l = EMPTY_LANES;
+                    for c in 0..NB {
+                        let (a, b) = (key(next()), key(next()));
+                        // A lane's second is at least its first.
+                        (l.v1[c], l.v2[c]) = if b < a { (b, a) } else { (a, b) };
+                    }
+                    l
+                })
+                .collect();
+            let bits = |t: &RowTop| (t.value_sq.map(f32::to_bits), t.index);
+            for n in [0, 1, 7, 8, 9, 16, 21] {
+                let mut out = vec![EMPTY_ROW; n];
+                // SAFETY: AVX-512F detected above.
+                unsafe { reduce_rows_avx512(&lanes[..n], low_mask, &mut out) };
+                for (l, top) in lanes[..n].iter().zip(&out) {
+                    let plain = reduce_lanes(l, low_mask);
+                    assert_eq!(bits(top), bits(&plain), "{n} rows");
+                    // SAFETY: as above.
+                    assert_eq!(bits(&unsafe { reduce_avx512(l, low_mask) }), bits(&plain));
+                }
+            }
         }
     }
 
