@@ -141,18 +141,82 @@ pub(crate) struct Split {
     pairs: usize,
     /// `[row][2 · pairs]` bits of `hi` and of `lo`, zero past `dim` and
     /// past the rows (up to whole tiles of `TR` and whole panels).
-    row_hi: Vec<u16>,
-    row_lo: Vec<u16>,
+    row_hi: Aligned<u16>,
+    row_lo: Aligned<u16>,
     /// `[panel][pair][column]` words of two bf16 (the even dimension in the
     /// low half) of `−2 · hi` and `−2 · lo`; empty when not built as `b`.
-    panel_hi: Vec<u32>,
-    panel_lo: Vec<u32>,
+    panel_hi: Aligned<u32>,
+    panel_lo: Aligned<u32>,
     /// The f32 squared norm of each row (`+∞` past the rows).
-    norm_sq: Vec<f32>,
+    norm_sq: Aligned<f32>,
     /// The largest of them (0 without rows).
     max_norm_sq: f32,
     /// Upper bounds on the rows' norms from `norm_sq` (`+∞` past the rows).
     norm: Vec<f64>,
+}
+
+/// 64 bytes of storage on a 64-byte boundary.
+#[repr(C, align(64))]
+#[derive(Clone, Copy)]
+struct Line([u8; 64]);
+
+/// The value types of [`Aligned`]: every bit pattern is a value, and the
+/// size divides 64.
+trait Plain: Copy {}
+impl Plain for u16 {}
+impl Plain for u32 {}
+impl Plain for f32 {}
+
+/// Values whose first one is 64-byte aligned, so that the tile rows read
+/// from them (64 bytes, at multiples of 64) never straddle two cache lines
+/// (a `Vec` from the allocator is aligned to 16 bytes: misaligned tile
+/// loads made the pass about a quarter slower).
+struct Aligned<T: Plain> {
+    lines: Vec<Line>,
+    len: usize,
+    value: std::marker::PhantomData<T>,
+}
+
+impl<T: Plain> Aligned<T> {
+    fn new() -> Self {
+        Self {
+            lines: Vec::new(),
+            len: 0,
+            value: std::marker::PhantomData,
+        }
+    }
+
+    /// `len` values: the first ones kept, any new ones `value`.
+    fn resize(&mut self, len: usize, value: T) {
+        let old = self.len.min(len);
+        self.lines
+            .resize((len * std::mem::size_of::<T>()).div_ceil(64), Line([0; 64]));
+        self.len = len;
+        self[old..].fill(value);
+    }
+
+    /// `len` values, every one `value`.
+    fn reset(&mut self, len: usize, value: T) {
+        self.len = 0;
+        self.resize(len, value);
+    }
+}
+
+impl<T: Plain> std::ops::Deref for Aligned<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        // SAFETY: the lines hold at least `len` values of `T` (whose size
+        // divides 64, and whose alignment divides the lines'), every bit
+        // pattern is a `T` (`Plain`), and the lines are initialised.
+        unsafe { std::slice::from_raw_parts(self.lines.as_ptr().cast(), self.len) }
+    }
+}
+
+impl<T: Plain> std::ops::DerefMut for Aligned<T> {
+    fn deref_mut(&mut self) -> &mut [T] {
+        // SAFETY: as in `deref`, and the lines are borrowed mutably.
+        unsafe { std::slice::from_raw_parts_mut(self.lines.as_mut_ptr().cast(), self.len) }
+    }
 }
 
 /// bf16's unit roundoff, 2⁻⁸ (8 significant bits).
@@ -257,11 +321,11 @@ impl Split {
             rows: 0,
             panels: 0,
             pairs: 0,
-            row_hi: Vec::new(),
-            row_lo: Vec::new(),
-            panel_hi: Vec::new(),
-            panel_lo: Vec::new(),
-            norm_sq: Vec::new(),
+            row_hi: Aligned::new(),
+            row_lo: Aligned::new(),
+            panel_hi: Aligned::new(),
+            panel_lo: Aligned::new(),
+            norm_sq: Aligned::new(),
             max_norm_sq: 0.0,
             norm: Vec::new(),
         }
@@ -282,11 +346,6 @@ impl Split {
     fn refill_avx512(&mut self, data: &[f32], dim: usize, as_b: bool) {
         use std::arch::x86_64::*;
         assert!((1..=MAX_DIM).contains(&dim), "split rows of 1 to 32 values");
-        /// `v` set to `len` copies of `value`, in its own allocation.
-        fn reset<T: Copy>(v: &mut Vec<T>, len: usize, value: T) {
-            v.clear();
-            v.resize(len, value);
-        }
         let rows = data.len() / dim;
         let panels = rows.div_ceil(NB);
         let pairs = dim.div_ceil(2);
@@ -319,8 +378,8 @@ impl Split {
                 (*h, *l) = ((xh >> 16) as u16, (xl >> 16) as u16);
             }
         } else {
-            reset(&mut self.row_hi, padded * k, 0);
-            reset(&mut self.row_lo, padded * k, 0);
+            self.row_hi.reset(padded * k, 0);
+            self.row_lo.reset(padded * k, 0);
             let (hi, lo) = (
                 self.row_hi.chunks_exact_mut(k),
                 self.row_lo.chunks_exact_mut(k),
@@ -332,13 +391,13 @@ impl Split {
                 }
             }
         }
-        reset(&mut self.norm_sq, panels * NB, f32::INFINITY);
+        self.norm_sq.reset(panels * NB, f32::INFINITY);
         let mut max_norm_sq = 0.0f32;
         let halves = [
             ((1u32 << dim.min(NB)) - 1) as __mmask16,
             ((1u32 << dim.saturating_sub(NB)) - 1) as __mmask16,
         ];
-        for (row, n) in data.chunks_exact(dim).zip(&mut self.norm_sq) {
+        for (row, n) in data.chunks_exact(dim).zip(self.norm_sq.iter_mut()) {
             // SAFETY: lanes below min(16, dim) of the first load and below
             // dim − 16 of the second read the row; the rest are masked off
             // and not read.
