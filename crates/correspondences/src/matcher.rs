@@ -134,7 +134,8 @@ pub enum FirstPass {
     /// by Intel AMX-BF16 tiles into f32 sums, where the CPU has them and
     /// rows have at most 32 values (else `int16`): error bound about 1.6e-4
     /// on unit rows (half int16's), and the vector units are left only the
-    /// top-two updates. The default.
+    /// top-two updates. The default: about 1.5 times faster than `int16` on
+    /// random 500 × 500 rows and 1.3 to 1.4 times on the rendered pair.
     #[default]
     Bf16,
 }
@@ -145,7 +146,7 @@ impl Default for MatchConfig {
             ratio: 0.8,
             mutual_check: true,
             laplacian_gating: false,
-            first_pass: FirstPass::Int16,
+            first_pass: FirstPass::default(),
         }
     }
 }
@@ -396,8 +397,10 @@ pub fn match_descriptors_naive(
 /// * `distance` is the exact distance (see [`exact_distance_sq`]).
 ///
 /// The fast path computes approximate `|a|² + |b|² − 2 a·b` in one blocked
-/// pass that keeps every row's top two and every column's: on quantised
-/// descriptors (16-bit for the default [`FirstPass::Int16`], or 8-bit) with
+/// pass that keeps every row's top two and every column's: on descriptors
+/// split into bfloat16 pairs for AMX-BF16 tiles (the default
+/// [`FirstPass::Bf16`], bound about 1.6e-4 on unit 32-d rows), or quantised
+/// (16-bit, [`FirstPass::Int16`], where AMX-BF16 is missing, or 8-bit) with
 /// AVX-512 VNNI, AMX or AVX-VNNI when the CPU has them (error bound per row
 /// and column from the quantisation errors, about 5e-4 (int16) or 0.02
 /// (int8) on unit 32-d rows), else in f32 (AVX-512, AVX2+FMA or portable,
@@ -490,10 +493,11 @@ impl<'a> PreparedDescriptors<'a> {
         &self.set
     }
 
-    /// Whether matches of this set take a quantised pass (prepared for
-    /// [`FirstPass::Int8`] or [`FirstPass::Int16`], this CPU has AVX-512
-    /// VNNI or AVX-VNNI and the values are in range); otherwise they take
-    /// the f32 kernels, with the same results.
+    /// Whether matches of this set take a quantised or split pass
+    /// (prepared for [`FirstPass::Int8`], [`FirstPass::Int16`] or
+    /// [`FirstPass::Bf16`], this CPU has AVX-512 VNNI or AVX-VNNI and the
+    /// values are in range); otherwise they take the f32 kernels, with the
+    /// same results.
     pub fn is_quantised(&self) -> bool {
         self.whole.is_quantised()
     }

@@ -351,4 +351,11 @@ fn config_round_trips_and_rejects_unknown_fields() {
     let c: MatchConfig = serde_json::from_str(r#"{"ratio": 0.7}"#).expect("partial config");
     assert_eq!(c, ratio(0.7));
     assert!(serde_json::from_str::<MatchConfig>(r#"{"ratoi": 0.7}"#).is_err());
+    // A config that names no first pass takes the default one (the two
+    // defaults are one choice), and names parse in snake case.
+    let c: MatchConfig = serde_json::from_str("{}").expect("empty config");
+    assert_eq!(c.first_pass, correspondences::FirstPass::default());
+    assert_eq!(c.first_pass, correspondences::FirstPass::Bf16);
+    let c: MatchConfig = serde_json::from_str(r#"{"first_pass": "int16"}"#).expect("a named pass");
+    assert_eq!(c.first_pass, correspondences::FirstPass::Int16);
 }
