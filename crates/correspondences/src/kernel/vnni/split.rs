@@ -4,9 +4,10 @@
 //!
 //! Each value is split into two bfloat16 numbers (8 significant bits each),
 //! `x = hi + lo + δ` with `hi = bf16(x)` and `lo = bf16(x − hi)`, both
-//! rounded to nearest even and flushed to zero below the normal range (as
-//! the tile unit reads them); both subtractions are exact in f32, so `δ` is
-//! known exactly and `|δ| ≲ 2⁻¹⁷ |x|`. One `tdpbf16ps` multiplies a tile of
+//! rounded to nearest even by `vcvtne2ps2bf16`, which (as the tile unit
+//! reads its inputs) takes a subnormal value for a zero; both subtractions
+//! are exact in f32, so `δ` is known exactly, and `|δ| ≤ 2⁻¹⁶ |x|` but for
+//! subnormal parts. One `tdpbf16ps` multiplies a tile of
 //! 16 rows × 32 bf16 of `a` by 32 bf16 × 16 columns of `b` and adds the
 //! products into 16 × 16 f32 accumulators, rounding each accumulation to
 //! nearest even (Intel SDM; subnormal inputs and results are flushed to
@@ -46,9 +47,11 @@
 //! bound few need one).
 //!
 //! Used only where the AMX int8 pass runs ([`super::amx::usable`]), the CPU
-//! also reports AMX-BF16 and AVX-512F/BW/VL, rows have at most 32 values
-//! (one tile row) and every squared norm is at most 2¹⁰⁰; a probe
-//! multiplication checks the layout once ([`usable`]).
+//! also reports AMX-BF16, AVX-512F/BW/VL and AVX512-BF16, rows have at most
+//! 32 values (one tile row) and every squared norm is at most 2¹⁰⁰; a probe
+//! multiplication checks the layout once ([`usable`]). The layouts live in
+//! 64-byte aligned storage ([`Aligned`]), and matches of unprepared sets
+//! split into storage each thread keeps ([`approximate_rows`]).
 
 use std::arch::asm;
 use std::sync::OnceLock;
