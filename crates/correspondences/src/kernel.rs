@@ -1897,13 +1897,9 @@ mod tests {
             if !std::arch::is_x86_feature_detected!("avx512f") {
                 return;
             }
-            let mut state = 7u64;
-            let mut next = move || {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (state >> 33) as u32
-            };
+            use rand::{Rng, SeedableRng};
+            let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+            let mut next = move || rng.next_u32();
             let low_mask = 31;
             let lanes: Vec<RowLanes> = (0..21u32)
                 .map(|r| {
