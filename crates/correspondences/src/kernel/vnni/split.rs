@@ -82,8 +82,9 @@ const B_LO: u8 = 7;
 const FLUSHED: f64 = 1.1754943508222875e-38;
 
 /// Whether the split pass can run in this process (probed once): the AMX
-/// int8 pass's checks, AMX-BF16 and AVX-512F/BW/VL, and one multiplication
-/// with integer values (exact in bf16 and f32) against plain sums.
+/// int8 pass's checks, AMX-BF16, AVX-512F/BW/VL and AVX512-BF16, and one
+/// multiplication with integer values (exact in bf16 and f32) against
+/// plain sums.
 pub(crate) fn usable() -> bool {
     static USABLE: OnceLock<bool> = OnceLock::new();
     *USABLE.get_or_init(|| {
@@ -344,7 +345,7 @@ impl Split {
 
     /// [`Split::refill`]: one loop over the values (which the compiler
     /// vectorises), the squared norms row by row with 16-lane sums, and the
-    /// panels transposed from the rows.
+    /// panels gathered from the rows.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
     fn refill_avx512(&mut self, data: &[f32], dim: usize, as_b: bool) {
         use std::arch::x86_64::*;
