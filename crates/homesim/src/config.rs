@@ -20,9 +20,11 @@ pub struct HomesimConfig {
     /// The runs, in order. Default: "almere4", "spaan1", "biron1" (evaluation,
     /// 1911 + 1660 + 1576 = 5147 images) and "almere1" (training, 1000 images).
     pub runs: Vec<RunSpec>,
-    /// Probability in [0, 1] that a texture slot or a piece of furniture of a
-    /// home is taken from the pool shared by all homes (the same poster or sofa
-    /// bought in the same shop). Default 0.2.
+    /// Probability in [0, 1] that a texture slot, a photo crop or a piece of
+    /// furniture of a home is taken from the pool shared by all homes (the
+    /// same poster or sofa bought in the same shop): an aliasing experiment.
+    /// Default 0: then no texture seed, photo cell or object instance
+    /// appears in two homes (the generator guarantees it; a test checks it).
     pub shared_fraction: f64,
     /// People walking through a home during a run of dynamics 1 (scaled by the
     /// run's dynamics, rounded). Default 2.
@@ -77,6 +79,13 @@ pub struct RenderConfig {
     /// Standard deviation of the additive sensor noise, 8-bit grey levels
     /// (0–50). Default 1.5.
     pub noise_sigma: f64,
+    /// Standard deviation of the optics' blur, pixels (0–2; 0 turns it
+    /// off). Default 0.6.
+    pub blur_sigma_px: f64,
+    /// Power of each room's ceiling lamp (0–10): a surface at distance d,
+    /// facing the lamp at angle θ, receives power · cos θ / d² on top of the
+    /// daylight. Default 1.0.
+    pub lamp_power: f64,
 }
 
 /// One home's generator settings (HOMESIM.md §1).
@@ -152,6 +161,8 @@ impl Default for RenderConfig {
             exposure: 1.0,
             gamma: 2.2,
             noise_sigma: 1.5,
+            blur_sigma_px: 0.6,
+            lamp_power: 1.0,
         }
     }
 }
@@ -243,7 +254,7 @@ impl Default for HomesimConfig {
             render: RenderConfig::default(),
             homes: chapter_homes(),
             runs: chapter_runs([1911, 1660, 1576, 1000]),
-            shared_fraction: 0.2,
+            shared_fraction: 0.0,
             people: 2,
             lighting_change: 0.3,
             lighting_drift: 0.08,
@@ -321,6 +332,8 @@ impl HomesimConfig {
         check_f64("render.exposure", r.exposure, 0.01, 100.0)?;
         check_f64("render.gamma", r.gamma, 1.0, 3.0)?;
         check_f64("render.noise_sigma", r.noise_sigma, 0.0, 50.0)?;
+        check_f64("render.blur_sigma_px", r.blur_sigma_px, 0.0, 2.0)?;
+        check_f64("render.lamp_power", r.lamp_power, 0.0, 10.0)?;
         check_f64("shared_fraction", self.shared_fraction, 0.0, 1.0)?;
         check_u32("people", self.people, 0, 20)?;
         check_f64("lighting_change", self.lighting_change, 0.0, 1.0)?;

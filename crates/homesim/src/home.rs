@@ -14,7 +14,7 @@ use crate::HomesimError;
 use crate::config::{HomeSpec, HomesimConfig};
 use crate::path::Grid;
 use crate::scene::{Block, Library, Mapping, MatId, Rect, mix};
-use crate::texture::{POSTER_PHOTOS, SURFACE_PHOTOS, TextureSpec, photo_aspect};
+use crate::texture::{PHOTO_CELLS, PHOTO_COUNT, PhotoCrop, TextureSpec};
 
 /// Height of every wall (floor to ceiling), metres.
 pub const WALL_HEIGHT_M: f64 = 2.6;
@@ -89,6 +89,10 @@ pub enum FurnitureKind {
     Cabinet,
     ShoeCabinet,
     Rug,
+    Plant,
+    FloorLamp,
+    /// A built-in, floor-to-ceiling closet in a corner.
+    Closet,
 }
 
 /// A piece of furniture: a textured box.
@@ -106,19 +110,26 @@ pub struct Furniture {
     pub z1_m: f64,
     /// Whether runs may find it moved.
     pub movable: bool,
-    pub(crate) sides: [MatId; 4],
-    pub(crate) top: MatId,
+    /// The boxes it is made of (legs, seat, back, shelves…) and the small
+    /// objects standing on it, in world coordinates.
+    pub(crate) parts: Vec<Block>,
 }
 
 impl Furniture {
-    pub(crate) fn block(&self) -> Block {
-        Block {
-            rect: self.rect,
-            z0_m: self.z0_m,
-            z1_m: self.z1_m,
-            sides: self.sides,
-            top: Some(self.top),
-            bottom: (self.z0_m > 0.0).then_some(self.top),
+    /// The piece moved by `(dx, dy)` metres, with everything on it.
+    pub(crate) fn moved_by(&self, dx: f64, dy: f64) -> Self {
+        let shift = |r: &Rect| Rect::new(r.x0_m + dx, r.y0_m + dy, r.x1_m + dx, r.y1_m + dy);
+        Self {
+            rect: shift(&self.rect),
+            parts: self
+                .parts
+                .iter()
+                .map(|b| Block {
+                    rect: shift(&b.rect),
+                    ..*b
+                })
+                .collect(),
+            ..self.clone()
         }
     }
 
@@ -154,6 +165,9 @@ pub struct Home {
     /// Floor material per room.
     pub(crate) floors: Vec<MatId>,
     pub(crate) ceiling: MatId,
+    /// The ceiling lamp of each room (world x, y and height, metres): the
+    /// renderer's point light for the surfaces of that room.
+    pub(crate) lights: Vec<[f64; 3]>,
 }
 
 impl Home {
@@ -212,18 +226,18 @@ impl Home {
 /// Which wall of a room: the wall at the interior's smallest x, largest x,
 /// smallest y, largest y.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Side {
+pub(crate) enum Side {
     XMin,
     XMax,
     YMin,
     YMax,
 }
 
-const SIDES: [Side; 4] = [Side::XMin, Side::XMax, Side::YMin, Side::YMax];
+pub(crate) const SIDES: [Side; 4] = [Side::XMin, Side::XMax, Side::YMin, Side::YMax];
 
 impl Side {
     /// Face index (−x, +x, −y, +y) of a box against this wall that faces the room.
-    fn front_face(self) -> usize {
+    pub(crate) fn front_face(self) -> usize {
         match self {
             Side::XMin => 1,
             Side::XMax => 0,
@@ -233,7 +247,7 @@ impl Side {
     }
 
     /// The range along the wall of an interior rectangle.
-    fn along(self, r: &Rect) -> (f64, f64) {
+    pub(crate) fn along(self, r: &Rect) -> (f64, f64) {
         match self {
             Side::XMin | Side::XMax => (r.y0_m, r.y1_m),
             Side::YMin | Side::YMax => (r.x0_m, r.x1_m),
@@ -241,7 +255,7 @@ impl Side {
     }
 
     /// A box against this wall: from `a` along the wall, `width` wide, `depth` deep.
-    fn place(self, r: &Rect, a: f64, width: f64, depth: f64, gap: f64) -> Rect {
+    pub(crate) fn place(self, r: &Rect, a: f64, width: f64, depth: f64, gap: f64) -> Rect {
         match self {
             Side::XMin => Rect::new(r.x0_m + gap, a, r.x0_m + gap + depth, a + width),
             Side::XMax => Rect::new(r.x1_m - gap - depth, a, r.x1_m - gap, a + width),
@@ -253,7 +267,7 @@ impl Side {
 
 /// Surface families whose seeds may come from the shared pool.
 #[derive(Clone, Copy)]
-enum Family {
+pub(crate) enum Family {
     Paint = 1,
     Wallpaper,
     Poster,
@@ -267,19 +281,25 @@ enum Family {
 /// Items in the shared pool of each family.
 const SHARED_POOL: u64 = 3;
 
-struct Ctx<'a> {
-    config: &'a HomesimConfig,
-    spec: &'a HomeSpec,
+pub(crate) struct Ctx<'a> {
+    pub(crate) config: &'a HomesimConfig,
+    pub(crate) spec: &'a HomeSpec,
     home_index: usize,
-    home_count: usize,
-    rng: Pcg64Mcg,
-    lib: &'a mut Library,
+    pub(crate) rng: Pcg64Mcg,
+    pub(crate) lib: &'a mut Library,
+    /// The photo cells this home may crop from (see [`photo_share`]).
+    photo_cells: Vec<PhotoCell>,
+    /// Every photo cell, for crops taken from the shared pool.
+    all_photo_cells: Vec<PhotoCell>,
 }
+
+/// A cell of an embedded photo: (photo index, cell index).
+type PhotoCell = (u8, u8);
 
 impl Ctx<'_> {
     /// A seed for a slot of a family: from the shared pool with probability
     /// `shared_fraction`, otherwise private to this home.
-    fn seed(&mut self, family: Family) -> u64 {
+    pub(crate) fn seed(&mut self, family: Family) -> u64 {
         if self.rng.random_bool(self.config.shared_fraction) {
             let k = self.rng.random_range(0..SHARED_POOL);
             mix(&[self.config.seed, 0x0005_a4ed, family as u64, k])
@@ -293,11 +313,30 @@ impl Ctx<'_> {
         }
     }
 
-    fn tiled(&mut self, spec: TextureSpec, size_m: f32) -> MatId {
+    pub(crate) fn tiled(&mut self, spec: TextureSpec, size_m: f32) -> MatId {
         self.lib.material(spec, Mapping::Tiled { size_m }, false)
     }
 
-    fn paint(&mut self, lo: f32, hi: f32) -> MatId {
+    /// A texture stretched once over each face it is on.
+    pub(crate) fn fit(&mut self, spec: TextureSpec) -> MatId {
+        self.lib.material(spec, Mapping::Fit, false)
+    }
+
+    /// A crop of a photo from this home's own cells (or, with probability
+    /// `shared_fraction`, from any cell): its material stretched over a
+    /// face, and its aspect (width / height).
+    pub(crate) fn photo_crop(&mut self) -> Result<(MatId, f64), HomesimError> {
+        let cells = if self.rng.random_bool(self.config.shared_fraction) {
+            &self.all_photo_cells
+        } else {
+            &self.photo_cells
+        };
+        let (photo, cell) = cells[self.rng.random_range(0..cells.len())];
+        let crop = PhotoCrop::random(photo, cell, &mut self.rng);
+        Ok((self.fit(TextureSpec::PhotoCrop(crop)), crop.aspect()?))
+    }
+
+    pub(crate) fn paint(&mut self, lo: f32, hi: f32) -> MatId {
         let seed = self.seed(Family::Paint);
         let albedo = unit(seed, 1) * (hi - lo) + lo;
         self.tiled(TextureSpec::Paint { albedo, seed }, 2.0)
@@ -310,12 +349,6 @@ impl Ctx<'_> {
         let roll: f64 = self.rng.random();
         match kind {
             RoomKind::Kitchen | RoomKind::Bathroom if roll < 0.7 => self.tiles(0.35, 0.7, 1.2),
-            RoomKind::LivingRoom if roll < 0.2 => self.tiled(
-                TextureSpec::Photo {
-                    index: SURFACE_PHOTOS[0],
-                },
-                1.5,
-            ),
             RoomKind::LivingRoom | RoomKind::Bedroom | RoomKind::Study | RoomKind::Hallway
                 if roll < 0.65 =>
             {
@@ -327,13 +360,13 @@ impl Ctx<'_> {
         }
     }
 
-    fn tiles(&mut self, lo: f32, hi: f32, size_m: f32) -> MatId {
+    pub(crate) fn tiles(&mut self, lo: f32, hi: f32, size_m: f32) -> MatId {
         let seed = self.seed(Family::Tiles);
         let albedo = unit(seed, 1) * (hi - lo) + lo;
         self.tiled(TextureSpec::Tiles { albedo, seed }, size_m)
     }
 
-    fn wood(&mut self, seed: u64) -> MatId {
+    pub(crate) fn wood(&mut self, seed: u64) -> MatId {
         let albedo = unit(seed, 2) * 0.3 + 0.1;
         self.tiled(TextureSpec::Wood { albedo, seed }, 1.2)
     }
@@ -358,42 +391,44 @@ impl Ctx<'_> {
 
     fn poster_material(&mut self) -> Result<(MatId, f64), HomesimError> {
         if self.rng.random_bool(0.4) {
-            let index = if self.rng.random_bool(self.config.shared_fraction) {
-                POSTER_PHOTOS[self.rng.random_range(0..POSTER_PHOTOS.len())]
-            } else {
-                let own: Vec<usize> = POSTER_PHOTOS
-                    .iter()
-                    .enumerate()
-                    .filter(|(k, _)| k % self.home_count == self.home_index % self.home_count)
-                    .map(|(_, &p)| p)
-                    .collect();
-                let pool = if own.is_empty() {
-                    &POSTER_PHOTOS[..]
-                } else {
-                    &own[..]
-                };
-                pool[self.rng.random_range(0..pool.len())]
-            };
-            let aspect = photo_aspect(index)?;
-            Ok((
-                self.lib
-                    .material(TextureSpec::Photo { index }, Mapping::Fit, false),
-                aspect,
-            ))
+            self.photo_crop()
         } else {
             let seed = self.seed(Family::Poster);
             let aspect = 0.7 + 0.7 * unit(seed, 3) as f64;
-            Ok((
-                self.lib
-                    .material(TextureSpec::Poster { seed }, Mapping::Fit, false),
-                aspect,
-            ))
+            Ok((self.fit(TextureSpec::Poster { seed }), aspect))
         }
     }
 }
 
+/// The photo cells of home `home_index` among `home_count`: every cell of
+/// every embedded photo, shuffled by the master seed and dealt to the homes
+/// in turn, so that no cell belongs to two homes.
+fn photo_share(
+    seed: u64,
+    home_index: usize,
+    home_count: usize,
+) -> (Vec<PhotoCell>, Vec<PhotoCell>) {
+    let mut all: Vec<PhotoCell> = (0..PHOTO_COUNT as u8)
+        .flat_map(|p| (0..PHOTO_CELLS * PHOTO_CELLS).map(move |c| (p, c)))
+        .collect();
+    let mut rng = Pcg64Mcg::seed_from_u64(mix(&[seed, 0x9407_0ce1]));
+    for i in (1..all.len()).rev() {
+        let j = rng.random_range(0..=i);
+        all.swap(i, j);
+    }
+    let own: Vec<PhotoCell> = all
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| k % home_count.max(1) == home_index % home_count.max(1))
+        .map(|(_, &c)| c)
+        .collect();
+    // More homes than cells: the later homes share (documented on `shared_fraction`).
+    let own = if own.is_empty() { all.clone() } else { own };
+    (own, all)
+}
+
 /// A value in [0, 1) derived from a seed and a salt.
-fn unit(seed: u64, salt: u64) -> f32 {
+pub(crate) fn unit(seed: u64, salt: u64) -> f32 {
     (mix(&[seed, salt]) >> 40) as f32 / (1u64 << 24) as f32
 }
 
@@ -404,13 +439,15 @@ pub(crate) fn generate(
     lib: &mut Library,
 ) -> Result<Home, HomesimError> {
     let spec = &config.homes[home_index];
+    let (photo_cells, all_photo_cells) = photo_share(config.seed, home_index, config.homes.len());
     let mut ctx = Ctx {
         config,
         spec,
         home_index,
-        home_count: config.homes.len(),
         rng: Pcg64Mcg::seed_from_u64(mix(&[config.seed, 0x40_3e, home_index as u64])),
         lib,
+        photo_cells,
+        all_photo_cells,
     };
     let (footprint, rooms) = layout(&mut ctx)?;
     let doors = doors(&mut ctx, &footprint, &rooms);
@@ -427,22 +464,26 @@ pub(crate) fn generate(
         fixed: Vec::new(),
         floors: Vec::new(),
         ceiling: MatId(0),
+        lights: Vec::new(),
     };
-    let ceiling_seed = mix(&[config.seed, 0xce11]);
+    // Each home's own ceiling paint (its seed has the home index).
+    let ceiling_seed = ctx.seed(Family::Paint);
+    let albedo = 0.7 + 0.2 * unit(ceiling_seed, 4);
     home.ceiling = ctx.tiled(
         TextureSpec::Paint {
-            albedo: 0.8,
+            albedo,
             seed: ceiling_seed,
         },
         2.0,
     );
     surfaces(&mut ctx, &mut home);
     decorate(&mut ctx, &mut home)?;
-    furnish(&mut ctx, &mut home);
+    crate::furnish::ceiling_lamps(&mut ctx, &mut home);
+    crate::furnish::furnish(&mut ctx, &mut home)?;
     Ok(home)
 }
 
-fn plain_room(spec: &HomeSpec, kind: RoomKind) -> bool {
+pub(crate) fn plain_room(spec: &HomeSpec, kind: RoomKind) -> bool {
     spec.feature_poor || (spec.feature_poor_hallway && kind == RoomKind::Hallway)
 }
 
@@ -706,16 +747,44 @@ fn decorate(ctx: &mut Ctx, home: &mut Home) -> Result<(), HomesimError> {
                 break;
             }
             let side = outer[ctx.rng.random_range(0..outer.len())];
-            let width = ctx.rng.random_range(0.9..1.5);
-            if let Some(a) = free_span(&mut ctx.rng, side, &interior, width, &taken) {
+            let width = ctx.rng.random_range(0.8..1.8);
+            let curtains = !plain_room(spec, home.rooms[room].kind) && ctx.rng.random_bool(0.6);
+            let curtain_w = if curtains {
+                ctx.rng.random_range(0.25..0.45)
+            } else {
+                0.0
+            };
+            let span = width + 2.0 * curtain_w;
+            if let Some(a) = free_span(&mut ctx.rng, side, &interior, span, &taken) {
                 let seed = ctx.seed(Family::Window);
                 let mat = ctx
                     .lib
                     .material(TextureSpec::Window { seed }, Mapping::Fit, true);
-                let rect = side.place(&interior, a, width, 0.01, 0.0);
+                let sill_z = ctx.rng.random_range(0.45..1.0);
+                let top_z = ctx.rng.random_range(1.95..2.35);
+                let glass = a + curtain_w;
+                let rect = side.place(&interior, glass, width, 0.01, 0.0);
                 home.windows.push(rect);
-                home.fixed.push(Block::uniform(rect, 0.9, 2.1, mat));
-                taken.push((side, a - 0.1, a + width + 0.1));
+                home.fixed.push(Block::uniform(rect, sill_z, top_z, mat));
+                // A sill in front of the window's bottom edge.
+                let sill_depth = ctx.rng.random_range(0.04..0.2);
+                let sill = side.place(&interior, glass - 0.05, width + 0.1, sill_depth, 0.0);
+                let sill_mat = ctx.paint(0.5, 0.9);
+                home.fixed
+                    .push(Block::uniform(sill, sill_z - 0.04, sill_z, sill_mat));
+                home.posters.push(sill);
+                if curtains {
+                    let albedo = ctx.rng.random_range(0.15..0.75);
+                    let seed = ctx.seed(Family::Fabric);
+                    let cloth = ctx.tiled(TextureSpec::Fabric { albedo, seed }, 0.7);
+                    for start in [a, glass + width] {
+                        let r = side.place(&interior, start, curtain_w, 0.07, 0.03);
+                        home.fixed
+                            .push(Block::uniform(r, 0.05, top_z + 0.15, cloth));
+                        home.posters.push(r);
+                    }
+                }
+                taken.push((side, a - 0.1, a + span + 0.1));
             }
         }
         if plain_room(spec, home.rooms[room].kind)
@@ -745,9 +814,23 @@ fn decorate(ctx: &mut Ctx, home: &mut Home) -> Result<(), HomesimError> {
                 free_span(&mut ctx.rng, side, &interior, width, &taken).map(|a| (side, a))
             });
             if let Some((side, a)) = spot {
-                let rect = side.place(&interior, a, width, 0.01, 0.0);
+                // Most pictures hang in a frame a little wider than the picture.
+                let frame = ctx
+                    .rng
+                    .random_bool(0.7)
+                    .then(|| ctx.rng.random_range(0.02..0.08));
+                let depth = if frame.is_some() { 0.035 } else { 0.01 };
+                let rect = side.place(&interior, a, width, depth, 0.0);
                 home.fixed.push(Block::uniform(rect, z0, z0 + height, mat));
                 home.posters.push(rect);
+                if let Some(f) = frame {
+                    let seed = ctx.seed(Family::Wood);
+                    let wood = ctx.wood(seed);
+                    let outer = side.place(&interior, a - f, width + 2.0 * f, 0.025, 0.0);
+                    home.fixed
+                        .push(Block::uniform(outer, z0 - f, z0 + height + f, wood));
+                    home.posters.push(outer);
+                }
                 taken.push((side, a - 0.15, a + width + 0.15));
             }
         }
@@ -756,7 +839,7 @@ fn decorate(ctx: &mut Ctx, home: &mut Home) -> Result<(), HomesimError> {
 }
 
 /// Whether a door opening lies in the wall on `side` of room rectangle `r`.
-fn touches(side: Side, r: &Rect, opening: &Rect) -> bool {
+pub(crate) fn touches(side: Side, r: &Rect, opening: &Rect) -> bool {
     let (cx, cy) = opening.centre_m();
     let on_line = match side {
         Side::XMin => (cx - r.x0_m).abs() < 0.06,
@@ -771,7 +854,7 @@ fn touches(side: Side, r: &Rect, opening: &Rect) -> bool {
 
 /// A random start along `side` of `interior` for a span of `width` that
 /// avoids the corners and every taken span; `None` after 20 tries.
-fn free_span(
+pub(crate) fn free_span(
     rng: &mut Pcg64Mcg,
     side: Side,
     interior: &Rect,
@@ -790,262 +873,6 @@ fn free_span(
             .any(|&(s, t0, t1)| s == side && a < t1 && a + width > t0);
         free.then_some(a)
     })
-}
-
-/// One entry of a room's furniture list.
-struct Item {
-    kind: FurnitureKind,
-    probability: f64,
-}
-
-fn items(kind: RoomKind) -> Vec<Item> {
-    use FurnitureKind::*;
-    let list: &[(FurnitureKind, f64)] = match kind {
-        RoomKind::LivingRoom => &[
-            (Sofa, 1.0),
-            (Bookshelf, 0.9),
-            (TvCabinet, 0.8),
-            (Rug, 0.7),
-            (CoffeeTable, 0.8),
-            (Armchair, 0.6),
-            (Cabinet, 0.6),
-            (Bookshelf, 0.5),
-            (Armchair, 0.3),
-            (Cabinet, 0.3),
-        ],
-        RoomKind::Kitchen => &[
-            (Counter, 1.0),
-            (Table, 0.8),
-            (Chair, 0.8),
-            (Chair, 0.6),
-            (Cabinet, 0.6),
-            (Cabinet, 0.3),
-        ],
-        RoomKind::Bedroom => &[
-            (Bed, 1.0),
-            (Wardrobe, 0.9),
-            (Nightstand, 0.7),
-            (Nightstand, 0.4),
-            (Rug, 0.4),
-            (Cabinet, 0.4),
-            (Bookshelf, 0.4),
-            (Desk, 0.3),
-        ],
-        RoomKind::Bathroom => &[(Bathtub, 0.9), (Cabinet, 0.8), (Cabinet, 0.4)],
-        RoomKind::Study => &[
-            (Desk, 1.0),
-            (Bookshelf, 0.9),
-            (Chair, 0.8),
-            (Bookshelf, 0.6),
-            (Cabinet, 0.5),
-            (Rug, 0.3),
-        ],
-        RoomKind::Hallway => &[(ShoeCabinet, 0.7), (Cabinet, 0.4), (Bookshelf, 0.3)],
-    };
-    list.iter()
-        .map(|&(kind, probability)| Item { kind, probability })
-        .collect()
-}
-
-/// Width along the wall, depth, height ranges and whether the item stands
-/// against a wall.
-fn dimensions(kind: FurnitureKind) -> ([f64; 2], [f64; 2], [f64; 2], bool) {
-    use FurnitureKind::*;
-    match kind {
-        Sofa => ([1.6, 2.2], [0.85, 0.95], [0.75, 0.9], true),
-        Armchair => ([0.75, 0.9], [0.75, 0.9], [0.75, 0.9], false),
-        CoffeeTable => ([0.8, 1.2], [0.5, 0.7], [0.4, 0.5], false),
-        Bookshelf => ([0.8, 1.4], [0.3, 0.4], [1.6, 2.0], true),
-        TvCabinet => ([1.2, 1.8], [0.4, 0.5], [0.5, 0.7], true),
-        Counter => ([1.8, 3.0], [0.6, 0.62], [0.88, 0.92], true),
-        WallCupboard => ([1.8, 3.0], [0.33, 0.36], [0.7, 0.7], true),
-        Table => ([1.0, 1.6], [0.7, 0.9], [0.72, 0.78], false),
-        Chair => ([0.42, 0.5], [0.42, 0.5], [0.85, 0.95], false),
-        Bed => ([1.4, 1.8], [2.0, 2.1], [0.5, 0.6], true),
-        Wardrobe => ([1.0, 1.6], [0.55, 0.65], [1.9, 2.1], true),
-        Nightstand => ([0.4, 0.5], [0.35, 0.45], [0.45, 0.55], true),
-        Desk => ([1.2, 1.6], [0.6, 0.75], [0.72, 0.76], true),
-        Bathtub => ([1.6, 1.8], [0.7, 0.8], [0.55, 0.6], true),
-        Cabinet => ([0.6, 1.0], [0.35, 0.5], [0.8, 1.2], true),
-        ShoeCabinet => ([0.6, 1.0], [0.3, 0.35], [0.8, 1.0], true),
-        Rug => ([1.4, 2.2], [1.0, 1.6], [0.01, 0.01], false),
-    }
-}
-
-fn furnish(ctx: &mut Ctx, home: &mut Home) {
-    let spec = ctx.spec;
-    for room in 0..home.rooms.len() {
-        let kind = home.rooms[room].kind;
-        if kind == RoomKind::Hallway && spec.feature_poor_hallway {
-            continue;
-        }
-        let plain = plain_room(spec, kind);
-        for item in items(kind) {
-            if !ctx
-                .rng
-                .random_bool((item.probability * (0.3 + 0.7 * spec.clutter)).min(1.0))
-            {
-                continue;
-            }
-            let seed = ctx.seed(Family::Furniture);
-            let seed = mix(&[seed, item.kind as u64]);
-            let mut item_rng = Pcg64Mcg::seed_from_u64(seed);
-            let (w, d, h, against_wall) = dimensions(item.kind);
-            let width = item_rng.random_range(w[0]..=w[1]);
-            let depth = item_rng.random_range(d[0]..=d[1]);
-            let height = item_rng.random_range(h[0]..=h[1]);
-            let (sides, top) = furniture_materials(ctx, item.kind, seed, plain);
-            let interior = home.interior(room);
-            let placed = (0..60).find_map(|_| {
-                let (rect, front) = if against_wall {
-                    let side = SIDES[ctx.rng.random_range(0..4)];
-                    let (lo, hi) = side.along(&interior);
-                    if hi - lo < width + 0.1 {
-                        return None;
-                    }
-                    let a = ctx.rng.random_range(lo + 0.02..hi - width - 0.02);
-                    (
-                        side.place(&interior, a, width, depth, 0.03),
-                        Some(side.front_face()),
-                    )
-                } else {
-                    let m = 0.7;
-                    let (x0, x1) = (interior.x0_m + m, interior.x1_m - m - width);
-                    let (y0, y1) = (interior.y0_m + m, interior.y1_m - m - depth);
-                    if x1 <= x0 || y1 <= y0 {
-                        return None;
-                    }
-                    let x = ctx.rng.random_range(x0..x1);
-                    let y = ctx.rng.random_range(y0..y1);
-                    (Rect::new(x, y, x + width, y + depth), None)
-                };
-                let gap = if item.kind == FurnitureKind::Rug {
-                    -1.0
-                } else if against_wall {
-                    0.05
-                } else {
-                    0.65
-                };
-                let tall_blocks_window =
-                    height > 0.9 && home.windows.iter().any(|w| w.near(&rect, 0.1));
-                let fits = home.furniture_fits(room, &rect, &home.furniture, None, gap)
-                    && !tall_blocks_window;
-                let rug_ok = item.kind != FurnitureKind::Rug
-                    || !home
-                        .furniture
-                        .iter()
-                        .any(|f| f.kind == FurnitureKind::Rug && f.room == room);
-                (fits && rug_ok).then_some((rect, front))
-            });
-            let Some((rect, front)) = placed else {
-                continue;
-            };
-            let mut sides = sides;
-            if let (Some(front), Some(front_mat)) =
-                (front, front_material(ctx, item.kind, seed, plain))
-            {
-                sides[front] = front_mat;
-            }
-            home.furniture.push(Furniture {
-                kind: item.kind,
-                room,
-                rect,
-                z0_m: 0.0,
-                z1_m: height,
-                movable: !against_wall && item.kind != FurnitureKind::Rug,
-                sides,
-                top,
-            });
-            if item.kind == FurnitureKind::Counter
-                && ctx.rng.random_bool(0.8)
-                && !home.windows.iter().any(|w| w.near(&rect, 0.1))
-            {
-                let (_, d, _, _) = dimensions(FurnitureKind::WallCupboard);
-                let back = match front {
-                    Some(1) => Rect::new(rect.x0_m, rect.y0_m, rect.x0_m + d[0], rect.y1_m),
-                    Some(0) => Rect::new(rect.x1_m - d[0], rect.y0_m, rect.x1_m, rect.y1_m),
-                    Some(3) => Rect::new(rect.x0_m, rect.y0_m, rect.x1_m, rect.y0_m + d[0]),
-                    _ => Rect::new(rect.x0_m, rect.y1_m - d[0], rect.x1_m, rect.y1_m),
-                };
-                let paint = ctx.paint(0.5, 0.9);
-                home.furniture.push(Furniture {
-                    kind: FurnitureKind::WallCupboard,
-                    room,
-                    rect: back,
-                    z0_m: 1.45,
-                    z1_m: 2.15,
-                    movable: false,
-                    sides: [paint; 4],
-                    top: paint,
-                });
-            }
-        }
-    }
-    ensure_reachable(ctx, home);
-}
-
-fn furniture_materials(
-    ctx: &mut Ctx,
-    kind: FurnitureKind,
-    seed: u64,
-    plain: bool,
-) -> ([MatId; 4], MatId) {
-    use FurnitureKind::*;
-    if plain {
-        let albedo = unit(seed, 7) * 0.4 + 0.3;
-        let m = ctx.tiled(TextureSpec::Paint { albedo, seed }, 2.0);
-        return ([m; 4], m);
-    }
-    let m = match kind {
-        Sofa | Armchair | Bed => {
-            let albedo = unit(seed, 5) * 0.5 + 0.15;
-            ctx.tiled(TextureSpec::Fabric { albedo, seed }, 0.8)
-        }
-        Bathtub | WallCupboard => ctx.tiled(TextureSpec::Paint { albedo: 0.7, seed }, 2.0),
-        Rug => {
-            if unit(seed, 6) < 0.5 {
-                let index = SURFACE_PHOTOS[1 + (unit(seed, 8) * 2.0) as usize % 2];
-                ctx.tiled(TextureSpec::Photo { index }, 1.0)
-            } else {
-                let albedo = unit(seed, 5) * 0.5 + 0.2;
-                ctx.tiled(TextureSpec::Fabric { albedo, seed }, 0.6)
-            }
-        }
-        _ => ctx.wood(seed),
-    };
-    let top = match kind {
-        Counter => ctx.tiled(TextureSpec::Tiles { albedo: 0.7, seed }, 0.6),
-        _ => m,
-    };
-    ([m; 4], top)
-}
-
-fn front_material(ctx: &mut Ctx, kind: FurnitureKind, seed: u64, plain: bool) -> Option<MatId> {
-    (kind == FurnitureKind::Bookshelf && !plain).then(|| {
-        ctx.lib
-            .material(TextureSpec::Bookshelf { seed }, Mapping::Fit, false)
-    })
-}
-
-/// Removes furniture (last placed first) from rooms the robot cannot reach
-/// from the hallway.
-fn ensure_reachable(ctx: &mut Ctx, home: &mut Home) {
-    let clear = ctx.config.robot_radius_m + 0.05;
-    loop {
-        let grid = Grid::new(&home.footprint, &home.obstacles(&home.furniture));
-        let blocked = unreachable_room(home, &grid, clear);
-        let Some(room) = blocked else { return };
-        match home
-            .furniture
-            .iter()
-            .rposition(|f| f.room == room && f.is_obstacle())
-        {
-            Some(i) => {
-                home.furniture.remove(i);
-            }
-            None => return,
-        }
-    }
 }
 
 /// The first room whose interior has no free cell reachable from the hallway.

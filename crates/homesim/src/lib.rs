@@ -57,11 +57,13 @@
 
 mod config;
 mod floorplan;
+mod furnish;
 mod home;
 mod path;
 mod render;
 mod scenario;
 mod scene;
+mod text;
 mod texture;
 
 pub use config::{CameraConfig, GroundTruthNoise, HomeSpec, HomesimConfig, RenderConfig, RunSpec};

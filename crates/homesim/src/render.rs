@@ -22,6 +22,13 @@ const NOISE_SALT: u64 = 0x4e_4f_49;
 const LUT_SIZE: usize = 4096;
 /// No face is seen more obliquely than this cosine for mip selection.
 const MIN_COS: f64 = 0.2;
+/// Share of the old single-light model kept as daylight and ambient; the
+/// room lamps give the rest of the light.
+const DAYLIGHT: f64 = 0.6;
+/// Ambient occlusion: how much darker a surface gets where it meets the
+/// floor, the ceiling or a wall, and over what distance, metres.
+const AO_DEPTH: f32 = 0.3;
+const AO_REACH_M: f32 = 0.3;
 
 /// A box met by a horizontal ray: where the ray enters and leaves its
 /// footprint, and through which side (`None` if the camera stands above or
@@ -97,14 +104,16 @@ pub(crate) fn render(scn: &Scenario, run: usize, image: usize) -> GrayImage {
     }
     blocks.extend(scn.markers[sim.home_index].iter().copied());
 
-    // Lambertian shading by one distant light above the horizon, plus ambient.
+    // Daylight: Lambertian shading by one distant light above the horizon,
+    // plus ambient, at DAYLIGHT of its full strength; the rooms' lamps add
+    // the rest (`Ctx::lamp`).
     let gain = scene.lighting.gain_at(shot.t_s) as f32;
     let (sin_l, cos_l) = 40f64.to_radians().sin_cos();
     let az = scene.lighting.azimuth_rad;
     let light = [az.cos() * cos_l, az.sin() * cos_l, sin_l];
     let lambert = |n: [f64; 3]| {
         let d = n[0] * light[0] + n[1] * light[1] + n[2] * light[2];
-        (0.35 + 0.65 * d.max(0.0)) as f32
+        (DAYLIGHT * (0.35 + 0.65 * d.max(0.0))) as f32
     };
     // −x, +x, −y, +y sides, top, bottom, floor, ceiling.
     let shade = [
@@ -113,9 +122,9 @@ pub(crate) fn render(scn: &Scenario, run: usize, image: usize) -> GrayImage {
         lambert([0.0, -1.0, 0.0]),
         lambert([0.0, 1.0, 0.0]),
         lambert([0.0, 0.0, 1.0]),
-        0.5,
+        0.5 * DAYLIGHT as f32,
         0.9 * lambert([0.0, 0.0, 1.0]),
-        0.8,
+        0.8 * DAYLIGHT as f32,
     ];
 
     let step = cam.azimuth_step_rad() / ss as f64;
@@ -160,6 +169,7 @@ pub(crate) fn render(scn: &Scenario, run: usize, image: usize) -> GrayImage {
         origin: (pose.x_m, pose.y_m),
         cam_h,
         step,
+        lamp_power: config.render.lamp_power as f32,
     };
 
     let mut accum = vec![0.0f32; w * h];
@@ -195,6 +205,16 @@ pub(crate) fn render(scn: &Scenario, run: usize, image: usize) -> GrayImage {
         }
     }
 
+    let scale = config.render.exposure as f32 / (ss * ss) as f32;
+    if config.render.blur_sigma_px > 0.0 {
+        blur(
+            &mut accum,
+            w,
+            h,
+            config.render.blur_sigma_px as f32,
+            1.5 / scale,
+        );
+    }
     let gamma = config.render.gamma;
     let lut: Vec<f32> = (0..LUT_SIZE)
         .map(|i| {
@@ -202,7 +222,6 @@ pub(crate) fn render(scn: &Scenario, run: usize, image: usize) -> GrayImage {
             (255.0 * (s * s).powf(1.0 / gamma)) as f32
         })
         .collect();
-    let scale = config.render.exposure as f32 / (ss * ss) as f32;
     let sigma = config.render.noise_sigma;
     let mut rng =
         Pcg64Mcg::seed_from_u64(mix(&[config.seed, NOISE_SALT, run as u64, image as u64]));
@@ -217,6 +236,35 @@ pub(crate) fn render(scn: &Scenario, run: usize, image: usize) -> GrayImage {
         *p = (lut[index] + n).round().clamp(0.0, 255.0) as u8;
     }
     out
+}
+
+/// The optics' mild blur: a separable three-tap Gaussian of standard
+/// deviation `sigma` pixels over the column-major `w × h` radiance,
+/// wrapping around in azimuth (a full panorama) and clamped at the top and
+/// bottom rows. Radiance above 1.5 is clipped first, so a window blooms only
+/// a little.
+fn blur(accum: &mut [f32], w: usize, h: usize, sigma: f32, clip: f32) {
+    let side = (-1.0 / (2.0 * sigma * sigma)).exp();
+    let (c0, c1) = (1.0 / (1.0 + 2.0 * side), side / (1.0 + 2.0 * side));
+    let copy: Vec<f32> = accum.iter().map(|v| v.min(clip)).collect();
+    // Along the rows (columns are contiguous: c * h + r).
+    for c in 0..w {
+        let (l, r) = ((c + w - 1) % w, (c + 1) % w);
+        for row in 0..h {
+            accum[c * h + row] =
+                c0 * copy[c * h + row] + c1 * (copy[l * h + row] + copy[r * h + row]);
+        }
+    }
+    let copy = accum.to_vec();
+    for c in 0..w {
+        let col = &copy[c * h..(c + 1) * h];
+        let out = &mut accum[c * h..(c + 1) * h];
+        for row in 0..h {
+            let up = col[row.saturating_sub(1)];
+            let down = col[(row + 1).min(h - 1)];
+            out[row] = c0 * col[row] + c1 * (up + down);
+        }
+    }
 }
 
 /// All boxes a horizontal ray from `(ox, oy)` along `(dx, dy)` passes, by
@@ -262,12 +310,17 @@ fn cast(blocks: &[Block], ox: f64, oy: f64, dx: f64, dy: f64, wall_h: f64, hits:
     }
 }
 
-/// The first surface a ray meets.
+/// The first surface a ray meets. Hits come sorted by where the ray
+/// enters their footprints; a box's side is met there, its top or bottom
+/// further on, so a top is only returned once no box entered before it
+/// blocks the ray (a book on a table is seen in front of the table top).
 #[inline]
 fn first_surface(blocks: &[Block], hits: &[Hit], row: &Row, cam_h: f64) -> Surface {
     let tan_e = row.tan_e;
+    let mut best: Option<(f64, Surface)> = None;
     for (i, hit) in hits.iter().enumerate() {
-        if hit.t_in >= row.t_plane {
+        let limit = best.as_ref().map_or(row.t_plane, |b| b.0);
+        if hit.t_in >= limit {
             break;
         }
         let b = &blocks[hit.block as usize];
@@ -277,26 +330,32 @@ fn first_surface(blocks: &[Block], hits: &[Hit], row: &Row, cam_h: f64) -> Surfa
         }
         if z_in > b.z1_m && tan_e < 0.0 && b.top.is_some() {
             let t = (cam_h - b.z1_m) / -tan_e;
-            if t <= hit.t_out {
-                return Surface::Top {
-                    block: hit.block,
+            if t <= hit.t_out && t < limit {
+                best = Some((
                     t,
-                };
+                    Surface::Top {
+                        block: hit.block,
+                        t,
+                    },
+                ));
             }
         } else if z_in < b.z0_m && tan_e > 0.0 && b.bottom.is_some() {
             let t = (b.z0_m - cam_h) / tan_e;
-            if t <= hit.t_out {
-                return Surface::Bottom {
-                    block: hit.block,
+            if t <= hit.t_out && t < limit {
+                best = Some((
                     t,
-                };
+                    Surface::Bottom {
+                        block: hit.block,
+                        t,
+                    },
+                ));
             }
         }
     }
-    if tan_e < 0.0 {
-        Surface::Floor
-    } else {
-        Surface::Ceiling
+    match best {
+        Some((_, surface)) => surface,
+        None if tan_e < 0.0 => Surface::Floor,
+        None => Surface::Ceiling,
     }
 }
 
@@ -311,10 +370,19 @@ struct Ctx<'a> {
     origin: (f64, f64),
     cam_h: f64,
     step: f64,
+    lamp_power: f32,
+}
+
+/// Ambient occlusion at `d` metres from where two surfaces meet.
+#[inline]
+fn occlusion(d: f32) -> f32 {
+    let x = (1.0 - d.max(0.0) / AO_REACH_M).max(0.0);
+    1.0 - AO_DEPTH * x * x
 }
 
 /// A box side met by one sub-column's ray, prepared once for all its rows:
-/// the texture column is fixed, the texture row is affine in tan(elevation).
+/// the texture column is fixed, the texture row is affine in tan(elevation),
+/// and so is the height of the point lit by the room's lamp.
 struct SideInfo<'a> {
     texture: Option<&'a Texture>,
     wrap: bool,
@@ -324,7 +392,21 @@ struct SideInfo<'a> {
     v_per_tan: f64,
     /// Footprint in texels = foot_texels · sec²(e).
     foot_texels: f32,
+    /// Daylight on this face (1 for emissive faces).
     shade: f32,
+    /// Height of the point = z_at_horizon + z_per_tan · tan(e), metres.
+    z_at_horizon: f32,
+    z_per_tan: f32,
+    /// The lamp: its height, its squared horizontal distance, and the
+    /// lamp power times the horizontal part of n · (lamp − point) (0 for
+    /// emissive faces and faces turned away).
+    lamp_z: f32,
+    lamp_xy_sq: f32,
+    lamp_nl: f32,
+    /// Where the box meets the floor and the ceiling, for occlusion
+    /// (−∞ and +∞ where it does not).
+    floor_z: f32,
+    ceiling_z: f32,
 }
 
 impl SideInfo<'_> {
@@ -332,12 +414,21 @@ impl SideInfo<'_> {
     fn shade(&self, row: &Row) -> f32 {
         let Some(tex) = self.texture else { return 0.0 };
         let v = self.v_at_horizon - self.v_per_tan * row.tan_e;
-        tex.sample(
+        let value = tex.sample(
             self.u_tex,
             v,
             self.foot_texels * row.sec_sq_e as f32,
             self.wrap,
-        ) * self.shade
+        );
+        if self.lamp_nl <= 0.0 && self.floor_z.is_infinite() && self.ceiling_z.is_infinite() {
+            return value * self.shade;
+        }
+        let z = self.z_at_horizon + self.z_per_tan * row.tan_e as f32;
+        let dz = self.lamp_z - z;
+        let d2 = self.lamp_xy_sq + dz * dz;
+        let lamp = self.lamp_nl / (d2 * d2.sqrt());
+        let ao = occlusion(z - self.floor_z) * occlusion(self.ceiling_z - z);
+        value * (self.shade + lamp) * ao
     }
 }
 
@@ -352,6 +443,13 @@ impl<'a> Ctx<'a> {
                 v_per_tan: 0.0,
                 foot_texels: 0.0,
                 shade: 0.0,
+                z_at_horizon: 0.0,
+                z_per_tan: 0.0,
+                lamp_z: 0.0,
+                lamp_xy_sq: 1.0,
+                lamp_nl: 0.0,
+                floor_z: f32::NEG_INFINITY,
+                ceiling_z: f32::INFINITY,
             };
         };
         let b = &self.blocks[hit.block as usize];
@@ -379,6 +477,11 @@ impl<'a> Ctx<'a> {
         } else {
             tex.side() as f64 / width_m.min(height_m).max(1e-3)
         };
+        // The lamp of the room in front of the face (a step back along the ray).
+        let normal = [[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]][face as usize];
+        let [lx, ly, lz] = self.lamp_at(x - 0.02 * dx, y - 0.02 * dy);
+        let nl = normal[0] * (lx - x) + normal[1] * (ly - y);
+        let wall_h = self.home.wall_height_m;
         SideInfo {
             texture: Some(tex),
             wrap,
@@ -391,7 +494,46 @@ impl<'a> Ctx<'a> {
             } else {
                 self.shade[face as usize]
             },
+            z_at_horizon: self.cam_h as f32,
+            z_per_tan: t as f32,
+            lamp_z: lz as f32,
+            lamp_xy_sq: ((lx - x).powi(2) + (ly - y).powi(2)) as f32,
+            lamp_nl: if m.emissive {
+                0.0
+            } else {
+                (self.lamp_power as f64 * nl.max(0.0)) as f32
+            },
+            floor_z: if b.z0_m <= 0.0 && !m.emissive {
+                0.0
+            } else {
+                f32::NEG_INFINITY
+            },
+            ceiling_z: if b.z1_m >= wall_h && !m.emissive {
+                wall_h as f32
+            } else {
+                f32::INFINITY
+            },
         }
+    }
+
+    /// The lamp lighting a point of the floor plan: its room's (the first
+    /// room's where the point lies under a wall).
+    #[inline]
+    fn lamp_at(&self, x: f64, y: f64) -> [f64; 3] {
+        let room = self.home.room_at(x, y).unwrap_or(0);
+        self.home.lights[room]
+    }
+
+    /// Light from the lamp `l` on a horizontal surface at `(x, y, z)` facing
+    /// up (`up`) or down.
+    #[inline]
+    fn lamp_on_horizontal(&self, l: [f64; 3], x: f64, y: f64, z: f64, up: bool) -> f32 {
+        let nl = if up { l[2] - z } else { z - l[2] };
+        if nl <= 0.0 {
+            return 0.0;
+        }
+        let d2 = (l[0] - x).powi(2) + (l[1] - y).powi(2) + (l[2] - z).powi(2);
+        (self.lamp_power as f64 * nl / (d2 * d2.sqrt())) as f32
     }
 
     /// A box top or bottom at horizontal distance `t`.
@@ -412,7 +554,12 @@ impl<'a> Ctx<'a> {
             foot_m,
             b.rect.width_m().min(b.rect.depth_m()),
         );
-        self.light(mat, value, self.shade[if top { 4 } else { 5 }])
+        if self.scn.materials[mat.0 as usize].emissive {
+            return value;
+        }
+        let z = if top { b.z1_m } else { b.z0_m };
+        let lamp = self.lamp_on_horizontal(self.lamp_at(x, y), x, y, z, top);
+        value * (self.shade[if top { 4 } else { 5 }] + lamp)
     }
 
     /// The floor or the ceiling.
@@ -420,22 +567,32 @@ impl<'a> Ctx<'a> {
     fn plane(&self, floor: bool, row: &Row, dx: f64, dy: f64, room_hint: &mut usize) -> f32 {
         let t = row.t_plane;
         let (x, y) = (self.origin.0 + t * dx, self.origin.1 + t * dy);
-        let mat = if floor {
-            let rooms = &self.home.rooms;
-            if !rooms[*room_hint].rect.contains(x, y) {
-                // The rooms tile the footprint and the outer walls are full
-                // height, so a visible floor point lies in some room; points
-                // under a wall keep the hint.
-                if let Some(room) = rooms.iter().position(|r| r.rect.contains(x, y)) {
-                    *room_hint = room;
-                }
+        let rooms = &self.home.rooms;
+        if !rooms[*room_hint].rect.contains(x, y) {
+            // The rooms tile the footprint and the outer walls are full
+            // height, so a visible floor or ceiling point lies in some room;
+            // points under a wall keep the hint.
+            if let Some(room) = rooms.iter().position(|r| r.rect.contains(x, y)) {
+                *room_hint = room;
             }
-            self.home.floors[*room_hint]
+        }
+        let room = *room_hint;
+        let mat = if floor {
+            self.home.floors[room]
         } else {
             self.home.ceiling
         };
         let value = self.sample(mat, [0.0, 0.0], [x, y], row.plane_foot_m, 1.0);
-        self.light(mat, value, self.shade[if floor { 6 } else { 7 }])
+        // The room's lamp lights the point; the room's walls occlude it.
+        let z = if floor { 0.0 } else { self.home.wall_height_m };
+        let lamp = self.lamp_on_horizontal(self.home.lights[room], x, y, z, floor);
+        let inside = self.home.interior(room);
+        let to_wall = (x - inside.x0_m)
+            .min(inside.x1_m - x)
+            .min(y - inside.y0_m)
+            .min(inside.y1_m - y)
+            .max(0.0);
+        value * (self.shade[if floor { 6 } else { 7 }] + lamp) * occlusion(to_wall as f32)
     }
 
     /// Texture value of a material: `fit` are face coordinates in [0, 1]
@@ -463,15 +620,6 @@ impl<'a> Ctx<'a> {
                 (foot_m * side / extent_m.max(1e-3)) as f32,
                 false,
             )
-        }
-    }
-
-    #[inline]
-    fn light(&self, mat: MatId, value: f32, shade: f32) -> f32 {
-        if self.scn.materials[mat.0 as usize].emissive {
-            value
-        } else {
-            value * shade
         }
     }
 }

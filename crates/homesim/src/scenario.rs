@@ -126,6 +126,9 @@ pub struct Scenario {
     pub(crate) scenes: Vec<RunScene>,
     pub(crate) materials: Vec<Material>,
     pub(crate) textures: Vec<Texture>,
+    /// What each texture was built from (same order as `textures`).
+    #[cfg(test)]
+    pub(crate) specs: Vec<TextureSpec>,
     pub(crate) markers: Vec<Vec<Block>>,
     marker_material: MatId,
 }
@@ -164,6 +167,8 @@ impl Scenario {
             scenes,
             materials: lib.materials,
             textures,
+            #[cfg(test)]
+            specs: lib.specs,
             marker_material,
         })
     }
@@ -267,15 +272,9 @@ fn make_run(
         }
         for _ in 0..20 {
             let (dx, dy) = (rng.random_range(-0.6..0.6), rng.random_range(-0.6..0.6));
-            let f = &furniture[i];
-            let moved = Rect::new(
-                f.rect.x0_m + dx,
-                f.rect.y0_m + dy,
-                f.rect.x1_m + dx,
-                f.rect.y1_m + dy,
-            );
-            if home.furniture_fits(f.room, &moved, &furniture, Some(i), 0.65) {
-                furniture[i].rect = moved;
+            let moved = furniture[i].moved_by(dx, dy);
+            if home.furniture_fits(moved.room, &moved.rect, &furniture, Some(i), 0.65) {
+                furniture[i] = moved;
                 break;
             }
         }
@@ -401,7 +400,7 @@ fn make_run(
     };
 
     let mut blocks = home.fixed.clone();
-    blocks.extend(furniture.iter().map(Furniture::block));
+    blocks.extend(furniture.iter().flat_map(|f| f.parts.iter().copied()));
     let run = SimRun {
         name: spec.name.clone(),
         home: home.name.clone(),
@@ -617,4 +616,83 @@ fn tour_order(home: &Home, rng: &mut Pcg64Mcg, start: usize) -> Vec<usize> {
     }
     order.truncate(last_new + 1);
     order
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+
+    use super::*;
+
+    /// The content keys (texture seeds, photo cells) of everything drawn in
+    /// each home: its walls, floors, ceiling, windows, pictures, furniture
+    /// and clutter in every run, and the people walking through it.
+    fn content_per_home(scn: &Scenario) -> Vec<BTreeSet<(u64, u64)>> {
+        let mut out = vec![BTreeSet::new(); scn.homes.len()];
+        let mut add = |home: usize, mat: MatId| {
+            let texture = scn.materials[mat.0 as usize].texture as usize;
+            if let Some(key) = scn.specs[texture].content() {
+                out[home].insert(key);
+            }
+        };
+        let add_block = |home: usize, b: &Block, add: &mut dyn FnMut(usize, MatId)| {
+            for &m in b.sides.iter().chain(b.top.iter()).chain(b.bottom.iter()) {
+                add(home, m);
+            }
+        };
+        for (h, home) in scn.homes.iter().enumerate() {
+            for &m in home.floors.iter().chain([&home.ceiling]) {
+                add(h, m);
+            }
+            for b in home
+                .fixed
+                .iter()
+                .chain(home.furniture.iter().flat_map(|f| &f.parts))
+            {
+                add_block(h, b, &mut add);
+            }
+        }
+        for (run, scene) in scn.runs.iter().zip(&scn.scenes) {
+            for b in &scene.blocks {
+                add_block(run.home_index, b, &mut add);
+            }
+            for p in &scene.people {
+                add(run.home_index, p.clothes);
+                add(run.home_index, p.hair);
+            }
+        }
+        out
+    }
+
+    fn chapter_homes(shared_fraction: f64) -> Scenario {
+        let mut config = HomesimConfig {
+            shared_fraction,
+            ..HomesimConfig::default()
+        };
+        for run in &mut config.runs {
+            run.images = Some(4);
+        }
+        Scenario::generate(&config).expect("the chapter's homes generate")
+    }
+
+    #[test]
+    fn no_texture_seed_or_photo_cell_appears_in_two_homes() {
+        let content = content_per_home(&chapter_homes(0.0));
+        for (h, set) in content.iter().enumerate() {
+            assert!(set.len() > 50, "home {h} has only {} textures", set.len());
+        }
+        // The furnished homes crop photos (rugs, pictures), from their own cells.
+        for set in &content[..2] {
+            assert!(set.iter().filter(|&&(kind, _)| kind > 0).count() >= 3);
+        }
+        for a in 0..content.len() {
+            for b in a + 1..content.len() {
+                let shared: Vec<_> = content[a].intersection(&content[b]).collect();
+                assert!(shared.is_empty(), "homes {a} and {b} share {shared:?}");
+            }
+        }
+        // The check can fail: with the shared pool on, homes do share.
+        let pooled = content_per_home(&chapter_homes(0.5));
+        assert!(pooled[0].intersection(&pooled[1]).next().is_some());
+    }
 }

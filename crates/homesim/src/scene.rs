@@ -173,10 +173,36 @@ impl Library {
         MatId(index as u32)
     }
 
-    /// Builds every texture (serially: the work is small and this keeps the
-    /// result independent of any thread pool).
-    pub(crate) fn build_textures(&self, side: u32) -> Result<Vec<Texture>, HomesimError> {
-        self.specs.iter().map(|s| Texture::build(s, side)).collect()
+    /// Builds every texture, each at its own size for `texture_px` (see
+    /// [`TextureSpec::side`]). Textures are pure functions of their specs,
+    /// so the work is split over the machine's threads in fixed chunks and
+    /// the result does not depend on how many there are.
+    pub(crate) fn build_textures(&self, texture_px: u32) -> Result<Vec<Texture>, HomesimError> {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let chunk = self.specs.len().div_ceil(threads).max(1);
+        let built: Vec<Result<Vec<Texture>, HomesimError>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = self
+                .specs
+                .chunks(chunk)
+                .map(|specs| {
+                    scope.spawn(move || {
+                        specs
+                            .iter()
+                            .map(|s| Texture::build(s, s.side(texture_px)))
+                            .collect::<Result<Vec<_>, _>>()
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("texture building does not panic"))
+                .collect()
+        });
+        let mut out = Vec::with_capacity(self.specs.len());
+        for part in built {
+            out.extend(part?);
+        }
+        Ok(out)
     }
 }
 

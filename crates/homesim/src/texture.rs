@@ -33,18 +33,31 @@ const PHOTOS: [(&str, &[u8]); 11] = [
     ("text", include_bytes!("../assets/textures/text.png")),
 ];
 
-/// Photos used as surface textures (brick wall, gravel and grass rugs).
-pub(crate) const SURFACE_PHOTOS: [usize; 3] = [0, 1, 2];
-/// Photos used as posters and paintings.
-pub(crate) const POSTER_PHOTOS: [usize; 8] = [3, 4, 5, 6, 7, 8, 9, 10];
+/// How many cells each photo is cut into per axis. Every cell belongs to
+/// one home of a scenario ([`photo_cells`]), and a home's crops stay inside
+/// its own cells, so no two homes show the same part of a photo.
+pub(crate) const PHOTO_CELLS: u8 = 3;
 
-/// Side of a decoded photo texture, pixels.
-const PHOTO_PX: u32 = 256;
-
-/// A decoded photo: linear grey values and the original aspect (width / height).
+/// A decoded photo at its own resolution: linear grey values, row-major.
 struct Photo {
     values: Vec<f32>,
-    aspect: f64,
+    width: usize,
+    height: usize,
+}
+
+impl Photo {
+    /// Bilinear sample at pixel coordinates (pixel centres at integer + 0.5), clamped.
+    fn sample(&self, x: f32, y: f32) -> f32 {
+        let x = (x - 0.5).clamp(0.0, (self.width - 1) as f32);
+        let y = (y - 0.5).clamp(0.0, (self.height - 1) as f32);
+        let (x0, y0) = (x as usize, y as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let v = |xx: usize, yy: usize| self.values[yy * self.width + xx];
+        let top = v(x0, y0) + (v(x1, y0) - v(x0, y0)) * fx;
+        let bottom = v(x0, y1) + (v(x1, y1) - v(x0, y1)) * fx;
+        top + (bottom - top) * fy
+    }
 }
 
 static DECODED: OnceLock<Result<Vec<Photo>, String>> = OnceLock::new();
@@ -58,19 +71,16 @@ fn photos() -> Result<&'static [Photo], HomesimError> {
                     let img = image::load_from_memory(bytes)
                         .map_err(|e| format!("{name}: {e}"))?
                         .to_luma8();
-                    let aspect = img.width() as f64 / img.height() as f64;
-                    let resized = image::imageops::resize(
-                        &img,
-                        PHOTO_PX,
-                        PHOTO_PX,
-                        image::imageops::FilterType::Triangle,
-                    );
-                    let values = resized
+                    let values = img
                         .as_raw()
                         .iter()
                         .map(|&v| (v as f32 / 255.0).powf(2.2))
                         .collect();
-                    Ok(Photo { values, aspect })
+                    Ok(Photo {
+                        values,
+                        width: img.width() as usize,
+                        height: img.height() as usize,
+                    })
                 })
                 .collect()
         })
@@ -81,9 +91,85 @@ fn photos() -> Result<&'static [Photo], HomesimError> {
         })
 }
 
-/// Width / height of an embedded photo as taken.
-pub(crate) fn photo_aspect(index: usize) -> Result<f64, HomesimError> {
-    Ok(photos()?[index].aspect)
+/// Number of embedded photos.
+pub(crate) const PHOTO_COUNT: usize = PHOTOS.len();
+
+/// A crop of an embedded photo with a turn and a tone change: the
+/// "effectively unlimited" photographic pool of HOMESIM's realism issue.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct PhotoCrop {
+    /// Index into the embedded photos.
+    pub(crate) photo: u8,
+    /// The cell of the photo (row-major in a [`PHOTO_CELLS`]² grid) the crop lies in.
+    pub(crate) cell: u8,
+    /// The crop in the photo, as fractions of its width and height: `[u0, v0, u1, v1]`.
+    pub(crate) rect: [f32; 4],
+    /// Quarter turns (0–3), plus 4 for a mirror image.
+    pub(crate) turn: u8,
+    /// Tone change: value = gain · value^gamma.
+    pub(crate) gain: f32,
+    pub(crate) gamma: f32,
+}
+
+impl PhotoCrop {
+    /// A random crop inside `cell` of `photo`: at least half the cell's side.
+    pub(crate) fn random(photo: u8, cell: u8, rng: &mut Pcg64Mcg) -> Self {
+        let c = PHOTO_CELLS as f32;
+        let (cx, cy) = (
+            (cell % PHOTO_CELLS) as f32 / c,
+            (cell / PHOTO_CELLS) as f32 / c,
+        );
+        let w = rng.random_range(0.5..=1.0f32) / c;
+        let h = rng.random_range(0.5..=1.0f32) / c;
+        let u0 = cx + rng.random_range(0.0..=1.0 / c - w);
+        let v0 = cy + rng.random_range(0.0..=1.0 / c - h);
+        Self {
+            photo,
+            cell,
+            rect: [u0, v0, u0 + w, v0 + h],
+            turn: rng.random_range(0..8),
+            gain: rng.random_range(0.6..1.15),
+            gamma: rng.random_range(0.7..1.4),
+        }
+    }
+
+    /// Width / height of the crop as shown (after the turn).
+    pub(crate) fn aspect(&self) -> Result<f64, HomesimError> {
+        let photo = photo(self.photo as usize)?;
+        let w = (self.rect[2] - self.rect[0]) as f64 * photo.width as f64;
+        let h = (self.rect[3] - self.rect[1]) as f64 * photo.height as f64;
+        Ok(if self.turn % 2 == 1 { h / w } else { w / h })
+    }
+
+    fn build(&self, n: usize) -> Result<Vec<f32>, HomesimError> {
+        let photo = photo(self.photo as usize)?;
+        let [u0, v0, u1, v1] = self.rect;
+        let mut out = vec![0.0; n * n];
+        for y in 0..n {
+            for x in 0..n {
+                let (s, t) = ((x as f32 + 0.5) / n as f32, (y as f32 + 0.5) / n as f32);
+                let (s, t) = if self.turn >= 4 { (1.0 - s, t) } else { (s, t) };
+                let (s, t) = match self.turn % 4 {
+                    0 => (s, t),
+                    1 => (t, 1.0 - s),
+                    2 => (1.0 - s, 1.0 - t),
+                    _ => (1.0 - t, s),
+                };
+                let px = (u0 + (u1 - u0) * s) * photo.width as f32;
+                let py = (v0 + (v1 - v0) * t) * photo.height as f32;
+                out[y * n + x] =
+                    (self.gain * photo.sample(px, py).powf(self.gamma)).clamp(0.0, 1.0);
+            }
+        }
+        Ok(out)
+    }
+}
+
+fn photo(index: usize) -> Result<&'static Photo, HomesimError> {
+    photos()?.get(index).ok_or(HomesimError::Texture {
+        what: format!("photo {index}"),
+        message: format!("only {} photos are embedded", PHOTOS.len()),
+    })
 }
 
 /// What a texture looks like; the seed makes it unique.
@@ -93,24 +179,72 @@ pub(crate) enum TextureSpec {
     Paint { albedo: f32, seed: u64 },
     /// A repeating motif (repetitive structure).
     Wallpaper { albedo: f32, seed: u64 },
-    /// Blobs, strokes and shapes at several scales (rich in features).
+    /// Blobs, strokes, shapes and sometimes a printed title at several
+    /// scales (rich in features).
     Poster { seed: u64 },
-    /// Rows of coloured book spines on shelves.
+    /// Rows of book spines with printed titles on shelves.
     Bookshelf { seed: u64 },
     /// Square tiles with grout lines.
     Tiles { albedo: f32, seed: u64 },
     /// Planks with wood grain.
     Wood { albedo: f32, seed: u64 },
-    /// A bright window with a frame and glazing bars (low texture).
+    /// A window: frame and glazing bars in one of many layouts over a view
+    /// outside (sky, buildings, trees), brighter than any lit wall.
     Window { seed: u64 },
-    /// Woven cloth with faint stripes (sofas, beds).
+    /// Woven cloth with faint stripes (sofas, beds, curtains).
     Fabric { albedo: f32, seed: u64 },
     /// Head, shirt and trousers of a person, to be stretched over a box side.
     Person { seed: u64 },
-    /// An embedded photograph.
-    Photo { index: usize },
+    /// A crop of an embedded photograph (posters, rugs, pictures).
+    PhotoCrop(PhotoCrop),
+    /// Foliage: overlapping leaves on a dark ground (plants).
+    Leaves { seed: u64 },
+    /// Cupboard doors and drawers with gaps and handles (kitchen fronts,
+    /// wardrobes, cabinets).
+    Fronts { albedo: f32, seed: u64 },
+    /// Packaging: colour bands, a brand word, small print, a logo (boxes,
+    /// bottles, tins on surfaces).
+    Label { seed: u64 },
     /// A uniform value (markers).
     Uniform { albedo: f32 },
+}
+
+impl TextureSpec {
+    /// Side of the texture, pixels, given the configured `texture_px`: small
+    /// objects' textures at half size, uniform ones tiny.
+    pub(crate) fn side(&self, texture_px: u32) -> u32 {
+        match self {
+            TextureSpec::Label { .. } | TextureSpec::Leaves { .. } | TextureSpec::Person { .. } => {
+                (texture_px / 2).max(16)
+            }
+            TextureSpec::Uniform { .. } => 4,
+            _ => texture_px,
+        }
+    }
+
+    /// What makes this texture unique, for checking that homes share none:
+    /// the seed of a procedural texture, the photo cell of a crop, `None`
+    /// for generic ones (uniform values).
+    #[cfg(test)]
+    pub(crate) fn content(&self) -> Option<(u64, u64)> {
+        use TextureSpec::*;
+        match *self {
+            Paint { seed, .. }
+            | Wallpaper { seed, .. }
+            | Poster { seed }
+            | Bookshelf { seed }
+            | Tiles { seed, .. }
+            | Wood { seed, .. }
+            | Window { seed }
+            | Fabric { seed, .. }
+            | Person { seed }
+            | Leaves { seed }
+            | Fronts { seed, .. }
+            | Label { seed } => Some((0, seed)),
+            PhotoCrop(crop) => Some((1 + crop.photo as u64, crop.cell as u64)),
+            Uniform { .. } => None,
+        }
+    }
 }
 
 /// One mip level: `side × side` values, row-major.
@@ -126,8 +260,7 @@ pub(crate) struct Texture {
 }
 
 impl Texture {
-    /// Builds the texture of a spec at `side × side` pixels (photos keep their
-    /// own size).
+    /// Builds the texture of a spec at `side × side` pixels.
     pub(crate) fn build(spec: &TextureSpec, side: u32) -> Result<Self, HomesimError> {
         let n = side as usize;
         let values = match *spec {
@@ -140,13 +273,10 @@ impl Texture {
             TextureSpec::Window { seed } => window(n, seed),
             TextureSpec::Fabric { albedo, seed } => fabric(n, albedo, seed),
             TextureSpec::Person { seed } => person(n, seed),
-            TextureSpec::Photo { index } => {
-                let photo = photos()?.get(index).ok_or(HomesimError::Texture {
-                    what: format!("photo {index}"),
-                    message: format!("only {} photos are embedded", PHOTOS.len()),
-                })?;
-                return Ok(Self::from_level0(PHOTO_PX, photo.values.clone()));
-            }
+            TextureSpec::PhotoCrop(crop) => crop.build(n)?,
+            TextureSpec::Leaves { seed } => leaves(n, seed),
+            TextureSpec::Fronts { albedo, seed } => fronts(n, albedo, seed),
+            TextureSpec::Label { seed } => label(n, seed),
             TextureSpec::Uniform { albedo } => vec![albedo; n * n],
         };
         Ok(Self::from_level0(side, values))
@@ -500,6 +630,27 @@ fn poster(n: usize, seed: u64) -> Vec<f32> {
             }
         }
     }
+    // A printed title on some.
+    if r.random_bool(0.5) {
+        let title = crate::text::phrase(&mut r, 3);
+        let y = if r.random_bool(0.5) {
+            nf * 0.2
+        } else {
+            nf * 0.9
+        };
+        crate::text::draw(
+            &mut img,
+            n,
+            &crate::text::Line {
+                text: &title,
+                origin: [nf * 0.08, y],
+                px: nf * r.random_range(0.05..0.11f32),
+                value: if r.random_bool(0.5) { 0.03 } else { 0.95 },
+                vertical: false,
+                max_len: nf * 0.84,
+            },
+        );
+    }
     // A frame.
     let frame = (nf * 0.03).max(1.0);
     let fv = r.random_range(0.05..0.6f32);
@@ -549,7 +700,22 @@ fn bookshelf(n: usize, seed: u64) -> Vec<f32> {
                 v,
                 false,
             );
-            if r.random_bool(0.5) && w > 3.0 {
+            if r.random_bool(0.6) && w > 4.0 {
+                let title = crate::text::phrase(&mut r, 2);
+                let ink = if v > 0.45 { 0.04 } else { 0.9 };
+                crate::text::draw(
+                    &mut img,
+                    n,
+                    &crate::text::Line {
+                        text: &title,
+                        origin: [x + w * 0.75, bottom - h * 0.08],
+                        px: w * 0.45,
+                        value: ink,
+                        vertical: true,
+                        max_len: h * 0.84,
+                    },
+                );
+            } else if r.random_bool(0.5) && w > 3.0 {
                 let label_y = bottom - h * r.random_range(0.3..0.8);
                 let lv = if v > 0.5 { v - 0.35 } else { v + 0.35 };
                 rect(
@@ -610,31 +776,335 @@ fn wood(n: usize, albedo: f32, seed: u64) -> Vec<f32> {
         .collect()
 }
 
+/// A window: a view outside in one of many frame layouts. Values above 1
+/// are radiance brighter than a white wall in full light, so the sky clips
+/// as in a real exposure while darker things outside stay visible.
 fn window(n: usize, seed: u64) -> Vec<f32> {
     let mut r = rng(seed);
     let nf = n as f32;
-    let mut img: Vec<f32> = (0..n * n)
-        .map(|i| 0.95 - 0.1 * ((i / n) as f32 / nf))
-        .collect();
-    let frame_v = r.random_range(0.5..0.7f32);
-    let w = (nf * 0.04).max(1.0);
-    let bars_x = r.random_range(1..3);
-    for (x0, y0, x1, y1) in [
-        (0.0, 0.0, nf, w),
-        (0.0, nf - w, nf, nf),
-        (0.0, 0.0, w, nf),
-        (nf - w, 0.0, nf, nf),
-        (0.0, nf * 0.5 - w * 0.5, nf, nf * 0.5 + w * 0.5),
-    ] {
+    let mut img = outdoor_view(n, &mut r);
+    let frame_v = r.random_range(0.25..0.8f32);
+    let w = nf * r.random_range(0.025..0.07f32);
+    let columns = r.random_range(1..5usize);
+    let transom = r
+        .random_bool(0.4)
+        .then(|| nf * r.random_range(0.2..0.35f32));
+    let rows = r.random_range(1..4usize);
+    let mut bars = vec![
+        [0.0, 0.0, nf, w],
+        [0.0, nf - w, nf, nf],
+        [0.0, 0.0, w, nf],
+        [nf - w, 0.0, nf, nf],
+    ];
+    let below = transom.unwrap_or(0.0);
+    if let Some(t) = transom {
+        bars.push([0.0, t - w * 0.5, nf, t + w * 0.5]);
+    }
+    for k in 1..columns {
+        let x = nf * k as f32 / columns as f32;
+        bars.push([x - w * 0.5, below, x + w * 0.5, nf]);
+    }
+    // Thin glazing bars (muntins) in some windows.
+    if r.random_bool(0.35) {
+        let thin = (w * 0.35).max(1.0);
+        for k in 1..rows {
+            let y = below + (nf - below) * k as f32 / rows as f32;
+            bars.push([0.0, y - thin * 0.5, nf, y + thin * 0.5]);
+        }
+    }
+    for [x0, y0, x1, y1] in bars {
         rect(&mut img, n, [x0, y0, x1 - 0.01, y1 - 0.01], frame_v, false);
     }
-    for k in 1..=bars_x {
-        let x = nf * k as f32 / (bars_x + 1) as f32;
+    // A handle on one casement.
+    if r.random_bool(0.6) {
+        let x = nf * r.random_range(0.1..0.9f32);
+        let y = below + (nf - below) * r.random_range(0.4..0.6f32);
         rect(
             &mut img,
             n,
-            [x - w * 0.5, 0.0, x + w * 0.5, nf - 0.01],
-            frame_v,
+            [x - w * 0.3, y - w * 1.5, x + w * 0.3, y + w * 1.5],
+            frame_v * 0.5,
+            false,
+        );
+    }
+    img
+}
+
+/// The view through a window: bright sky with clouds, a horizon, buildings
+/// with their own windows, trees and hedges, a lawn or a street.
+fn outdoor_view(n: usize, r: &mut Pcg64Mcg) -> Vec<f32> {
+    let nf = n as f32;
+    let horizon = nf * r.random_range(0.35..0.8f32);
+    let sky_top = r.random_range(2.0..3.0f32);
+    let sky_low = r.random_range(1.4..2.2f32);
+    let ground_v = r.random_range(0.25..0.7f32);
+    let noise = fractal_noise(n, 4, 4, r);
+    let mut img: Vec<f32> = (0..n * n)
+        .map(|i| {
+            let y = (i / n) as f32;
+            if y < horizon {
+                sky_top + (sky_low - sky_top) * y / horizon + 0.4 * noise[i]
+            } else {
+                ground_v * (1.0 + 0.5 * noise[i])
+            }
+        })
+        .collect();
+    for _ in 0..r.random_range(0..5) {
+        let c = [r.random_range(0.0..nf), r.random_range(0.0..horizon)];
+        circle(
+            &mut img,
+            n,
+            c,
+            nf * r.random_range(0.04..0.12),
+            sky_top * 1.1,
+            false,
+        );
+    }
+    for _ in 0..r.random_range(0..5) {
+        let bw = nf * r.random_range(0.1..0.45f32);
+        let bh = nf * r.random_range(0.1..0.5f32);
+        let x0 = r.random_range(-0.2 * nf..nf);
+        let v = r.random_range(0.35..1.3f32);
+        let top = horizon - bh;
+        rect(&mut img, n, [x0, top, x0 + bw, horizon + 2.0], v, false);
+        let (cols, rows) = (r.random_range(2..7), r.random_range(1..6));
+        let wv = if r.random_bool(0.5) { v * 0.4 } else { v * 1.6 };
+        for cx in 0..cols {
+            for cy in 0..rows {
+                let wx = x0 + bw * (cx as f32 + 0.25) / cols as f32;
+                let wy = top + bh * (cy as f32 + 0.2) / rows as f32;
+                rect(
+                    &mut img,
+                    n,
+                    [
+                        wx,
+                        wy,
+                        wx + bw * 0.5 / cols as f32,
+                        wy + bh * 0.5 / rows as f32,
+                    ],
+                    wv,
+                    false,
+                );
+            }
+        }
+    }
+    for _ in 0..r.random_range(1..8) {
+        let x = r.random_range(0.0..nf);
+        let size = nf * r.random_range(0.05..0.2f32);
+        let v = r.random_range(0.08..0.45f32);
+        let trunk = size * 0.15;
+        rect(
+            &mut img,
+            n,
+            [x - trunk, horizon - size, x + trunk, horizon + 1.0],
+            v * 0.7,
+            false,
+        );
+        for _ in 0..6 {
+            let c = [
+                x + r.random_range(-size..size) * 0.7,
+                horizon - size * r.random_range(0.9..1.8),
+            ];
+            circle(
+                &mut img,
+                n,
+                c,
+                size * r.random_range(0.35..0.7),
+                v * r.random_range(0.8..1.2),
+                false,
+            );
+        }
+    }
+    img
+}
+
+/// Leaves: many overlapping ellipses of varied size, angle and brightness
+/// over a dark ground, with a few stems.
+fn leaves(n: usize, seed: u64) -> Vec<f32> {
+    let mut r = rng(seed);
+    let nf = n as f32;
+    let ground = r.random_range(0.02..0.08f32);
+    let hue = r.random_range(0.12..0.35f32);
+    let mut img = vec![ground; n * n];
+    for _ in 0..r.random_range(4..9) {
+        let a = [r.random_range(0.0..nf), nf];
+        let b = [r.random_range(0.0..nf), r.random_range(0.0..nf * 0.5)];
+        stroke(&mut img, n, a, b, nf * 0.015 + 1.0, hue * 0.6, false);
+    }
+    let count = r.random_range(60..160);
+    for _ in 0..count {
+        let c = [r.random_range(0.0..nf), r.random_range(0.0..nf)];
+        let len = nf * r.random_range(0.03..0.11f32);
+        let wid = len * r.random_range(0.25..0.55f32);
+        let (sin, cos) = r.random_range(0.0..std::f32::consts::PI).sin_cos();
+        let v = (hue * r.random_range(0.4..1.8f32)).clamp(0.02, 0.9);
+        let bbox = [c[0] - len, c[1] - len, c[0] + len, c[1] + len];
+        fill(&mut img, n, v, false, bbox, |x, y| {
+            let (dx, dy) = (x - c[0], y - c[1]);
+            let (u, w) = (dx * cos + dy * sin, -dx * sin + dy * cos);
+            (u / len).powi(2) + (w / wid).powi(2) <= 1.0
+        });
+    }
+    img
+}
+
+/// Cupboard fronts: a grid of doors and drawers with dark gaps, each panel
+/// a little different, with bar or knob handles and sometimes an inset border.
+fn fronts(n: usize, albedo: f32, seed: u64) -> Vec<f32> {
+    let mut r = rng(seed);
+    let nf = n as f32;
+    let gap_v = albedo * r.random_range(0.15..0.4f32);
+    let mut img = vec![gap_v; n * n];
+    let grain = fractal_noise(n, 8, 3, &mut r);
+    let columns = r.random_range(1..5usize);
+    let drawer_rows = r.random_range(0..4usize);
+    let drawer_h = nf * r.random_range(0.12..0.2f32);
+    let gap = (nf * 0.012).max(1.0);
+    let knob = r.random_bool(0.4);
+    let inset = r.random_bool(0.4);
+    let handle_v = if r.random_bool(0.5) { 0.08 } else { 0.85 };
+    let mut panels = Vec::new();
+    for c in 0..columns {
+        let x0 = nf * c as f32 / columns as f32 + gap;
+        let x1 = nf * (c + 1) as f32 / columns as f32 - gap;
+        for d in 0..drawer_rows {
+            let y0 = drawer_h * d as f32 + gap;
+            panels.push(([x0, y0, x1, y0 + drawer_h - 2.0 * gap], true));
+        }
+        panels.push((
+            [x0, drawer_h * drawer_rows as f32 + gap, x1, nf - gap],
+            false,
+        ));
+    }
+    for (k, (p, drawer)) in panels.iter().enumerate() {
+        let shade = albedo * r.random_range(0.92..1.08f32);
+        let [x0, y0, x1, y1] = *p;
+        if x1 - x0 < 2.0 || y1 - y0 < 2.0 {
+            continue;
+        }
+        for y in y0.max(0.0) as usize..(y1 as usize).min(n) {
+            for x in x0.max(0.0) as usize..(x1 as usize).min(n) {
+                img[y * n + x] = (shade * (1.0 + 0.08 * grain[y * n + x])).clamp(0.0, 1.0);
+            }
+        }
+        if inset && !drawer {
+            let m = (x1 - x0).min(y1 - y0) * 0.12;
+            let line = (nf * 0.006).max(1.0);
+            let v = shade * 0.75;
+            for bar in [
+                [x0 + m, y0 + m, x1 - m, y0 + m + line],
+                [x0 + m, y1 - m - line, x1 - m, y1 - m],
+                [x0 + m, y0 + m, x0 + m + line, y1 - m],
+                [x1 - m - line, y0 + m, x1 - m, y1 - m],
+            ] {
+                rect(&mut img, n, bar, v, false);
+            }
+        }
+        let (cx, cy) = if *drawer {
+            (0.5 * (x0 + x1), 0.5 * (y0 + y1))
+        } else if k % 2 == 0 {
+            (x1 - (x1 - x0) * 0.12, y0 + (y1 - y0) * 0.25)
+        } else {
+            (x0 + (x1 - x0) * 0.12, y0 + (y1 - y0) * 0.25)
+        };
+        if knob {
+            circle(
+                &mut img,
+                n,
+                [cx, cy],
+                (nf * 0.015).max(1.0),
+                handle_v,
+                false,
+            );
+        } else if *drawer {
+            let hw = (x1 - x0) * 0.2;
+            rect(
+                &mut img,
+                n,
+                [cx - hw, cy - 1.0, cx + hw, cy + 1.0],
+                handle_v,
+                false,
+            );
+        } else {
+            let hh = (y1 - y0) * 0.08;
+            rect(
+                &mut img,
+                n,
+                [cx - 1.0, cy - hh, cx + 1.0, cy + hh],
+                handle_v,
+                false,
+            );
+        }
+    }
+    img
+}
+
+/// Packaging: a base colour, bands, a brand word in large print, lines of
+/// small print and a logo.
+fn label(n: usize, seed: u64) -> Vec<f32> {
+    let mut r = rng(seed);
+    let nf = n as f32;
+    let base = r.random_range(0.05..0.9f32);
+    let mut img = vec![base; n * n];
+    for _ in 0..r.random_range(0..4) {
+        let y = r.random_range(0.0..nf);
+        let h = nf * r.random_range(0.04..0.2f32);
+        rect(
+            &mut img,
+            n,
+            [0.0, y, nf - 0.01, y + h],
+            r.random_range(0.05..0.95f32),
+            false,
+        );
+    }
+    let ink = if base > 0.45 {
+        r.random_range(0.02..0.2f32)
+    } else {
+        r.random_range(0.6..0.95f32)
+    };
+    let brand = crate::text::word(&mut r);
+    let y = nf * r.random_range(0.3..0.6f32);
+    crate::text::draw(
+        &mut img,
+        n,
+        &crate::text::Line {
+            text: &brand,
+            origin: [nf * 0.08, y],
+            px: nf * r.random_range(0.12..0.22f32),
+            value: ink,
+            vertical: false,
+            max_len: nf * 0.84,
+        },
+    );
+    let small = nf * 0.06;
+    let mut line_y = y + small * 2.5;
+    while line_y < nf - small {
+        let text = crate::text::phrase(&mut r, 4);
+        crate::text::draw(
+            &mut img,
+            n,
+            &crate::text::Line {
+                text: &text,
+                origin: [nf * 0.08, line_y],
+                px: small,
+                value: ink,
+                vertical: false,
+                max_len: nf * 0.84,
+            },
+        );
+        line_y += small * 1.8;
+    }
+    if r.random_bool(0.6) {
+        let c = [
+            nf * r.random_range(0.2..0.8f32),
+            nf * r.random_range(0.08..0.25f32),
+        ];
+        circle(
+            &mut img,
+            n,
+            c,
+            nf * r.random_range(0.05..0.12f32),
+            1.0 - base,
             false,
         );
     }
@@ -733,13 +1203,76 @@ mod tests {
         let shelf = Texture::build(&TextureSpec::Bookshelf { seed: 2 }, 128).expect("builds");
         assert!(gradient_energy(&poster) > 20.0 * gradient_energy(&paint));
         assert!(gradient_energy(&shelf) > 20.0 * gradient_energy(&paint));
-        for index in 0..PHOTOS.len() {
-            let photo = Texture::build(&TextureSpec::Photo { index }, 64).expect("decodes");
-            assert_eq!(photo.side(), PHOTO_PX);
-            assert!(gradient_energy(&photo) > gradient_energy(&paint));
+        for photo in 0..PHOTO_COUNT as u8 {
+            let crop = PhotoCrop {
+                photo,
+                cell: 4,
+                rect: [1.0 / 3.0, 1.0 / 3.0, 2.0 / 3.0, 2.0 / 3.0],
+                turn: 0,
+                gain: 1.0,
+                gamma: 1.0,
+            };
+            let texture = Texture::build(&TextureSpec::PhotoCrop(crop), 64).expect("decodes");
+            assert_eq!(texture.side(), 64);
+            assert!(gradient_energy(&texture) > gradient_energy(&paint));
         }
-        // chelsea.png is 451 × 300 (README table).
-        assert!((photo_aspect(3).expect("decodes") - 451.0 / 300.0).abs() < 1e-9);
+        // chelsea.png is 451 × 300 (README table): the middle cell keeps the
+        // photo's aspect, and a quarter turn inverts it.
+        let mut crop = PhotoCrop {
+            photo: 3,
+            cell: 4,
+            rect: [1.0 / 3.0, 1.0 / 3.0, 2.0 / 3.0, 2.0 / 3.0],
+            turn: 0,
+            gain: 1.0,
+            gamma: 1.0,
+        };
+        assert!((crop.aspect().expect("decodes") - 451.0 / 300.0).abs() < 1e-6);
+        crop.turn = 1;
+        assert!((crop.aspect().expect("decodes") - 300.0 / 451.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_quarter_turn_of_a_crop_rotates_its_texels() {
+        let mut crop = PhotoCrop {
+            photo: 0,
+            cell: 0,
+            rect: [0.0, 0.0, 1.0 / 3.0, 1.0 / 3.0],
+            turn: 0,
+            gain: 1.0,
+            gamma: 1.0,
+        };
+        let n = 16;
+        let upright = crop.build(n).expect("decodes");
+        crop.turn = 2;
+        let half_turn = crop.build(n).expect("decodes");
+        crop.turn = 4;
+        let mirrored = crop.build(n).expect("decodes");
+        for y in 0..n {
+            for x in 0..n {
+                let v = upright[y * n + x];
+                assert!((half_turn[(n - 1 - y) * n + (n - 1 - x)] - v).abs() < 1e-5);
+                assert!((mirrored[y * n + (n - 1 - x)] - v).abs() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn random_crops_stay_inside_their_cell() {
+        let mut rng = rng(5);
+        for cell in 0..PHOTO_CELLS * PHOTO_CELLS {
+            for _ in 0..50 {
+                let crop = PhotoCrop::random(2, cell, &mut rng);
+                let c = PHOTO_CELLS as f32;
+                let (cx, cy) = (
+                    (cell % PHOTO_CELLS) as f32 / c,
+                    (cell / PHOTO_CELLS) as f32 / c,
+                );
+                let [u0, v0, u1, v1] = crop.rect;
+                let eps = 1e-6;
+                assert!(u0 >= cx - eps && u1 <= cx + 1.0 / c + eps && u1 > u0);
+                assert!(v0 >= cy - eps && v1 <= cy + 1.0 / c + eps && v1 > v0);
+            }
+        }
     }
 
     #[test]

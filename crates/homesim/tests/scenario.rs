@@ -55,7 +55,7 @@ fn markers_appear_where_the_camera_model_projects_them() {
     ];
     let run = &plain.runs()[0];
     let images = [0, run.images.len() / 2, run.images.len() - 1];
-    let mut checked = 0;
+    let (mut checked, mut skipped) = (0, 0);
     for &k in &images {
         let pose = run.images[k].true_pose;
         let home = run.home_index;
@@ -90,6 +90,23 @@ fn markers_appear_where_the_camera_model_projects_them() {
         let base = plain.render(0, k);
         let with = scenario.render(0, k);
         for &(u, v) in &expected {
+            // Where the background is saturated like the marker (a window's
+            // sky, a lamp shade) the change does not show where it is.
+            let window = (-6i64..=6).flat_map(|dv| (-6i64..=6).map(move |du| (du, dv)));
+            let background_max = window
+                .filter_map(|(du, dv)| {
+                    let col = ((u.round() as i64 + du).rem_euclid(w as i64)) as u32;
+                    let row = v.round() as i64 + dv;
+                    (0..h as i64)
+                        .contains(&row)
+                        .then(|| base.get_pixel(col, row as u32)[0])
+                })
+                .max()
+                .unwrap_or(0);
+            if background_max > 235 {
+                skipped += 1;
+                continue;
+            }
             // Centroid of the change within ±6 pixels, columns unwrapped around u.
             let (mut sw, mut su, mut sv) = (0.0, 0.0, 0.0);
             for dv in -6i64..=6 {
@@ -120,7 +137,11 @@ fn markers_appear_where_the_camera_model_projects_them() {
         }
         marked = scenario;
     }
-    assert_eq!(checked, 21);
+    assert_eq!(checked + skipped, 21);
+    assert!(
+        checked >= 15,
+        "only {checked} markers on an unsaturated background"
+    );
     // Seam markers land at both image edges.
     let seam: Vec<f64> = [178.5f64, -178.0]
         .iter()

@@ -1,6 +1,6 @@
 //! Figures in the chapter's style, each written as PNG and SVG.
 //!
-//! Text is drawn with DejaVu Sans shipped in `assets/fonts/` (with its
+//! Text is drawn with DejaVu Sans shipped in the workspace's `assets/fonts/` (with its
 //! licence) and registered once, so figures look the same on every machine
 //! and need no system font lookup.
 
@@ -11,7 +11,7 @@ use anyhow::{Context, Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+static FONT: &[u8] = include_bytes!("../../../../assets/fonts/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
 
 /// The font family every figure uses.

@@ -16,7 +16,7 @@ use crate::stages::{Provenance, StageLog};
 
 /// Format version of the rendered dataset folders; bump it when the
 /// renderer's output changes for the same config.
-const RENDER_VERSION: u32 = 1;
+const RENDER_VERSION: u32 = 2;
 
 /// The dataset of a run and the key the later stages build on.
 pub struct PreparedDataset {
