@@ -13,7 +13,7 @@ use crate::report::{self, write::EvaluatedMeasure};
 use crate::stages::features_stage::ImageFeatures;
 use crate::stages::scoring::{self, FeaturesMeasure, MeasureScores, PairMeasure, RansacMeasure};
 use crate::stages::{
-    StageLog, dataset_stage, fabmap_stage, features_stage, matching_stage, training_stage,
+    StageLog, dataset_stage, fabmap_stage, features_stage, matching_stage, realism, training_stage,
 };
 
 /// Pairs timed per measure for Table 4.3.
@@ -149,6 +149,20 @@ pub fn run(config_path: &Path, cache_dir: &Path, reports_dir: &Path) -> Result<R
     let started = log.start();
     let truth = scoring::pair_truth(dataset, &sets.evaluation);
     let homes = scoring::home_names(dataset);
+    let ransac_scores = config
+        .measures
+        .iter()
+        .filter(|k| **k != MeasureKind::Fabmap)
+        .position(|k| *k == MeasureKind::Ransac)
+        .map(|i| scores[i].scores.as_slice());
+    let realism = realism::compute(
+        dataset,
+        &features,
+        &homes,
+        &evaluation_store,
+        &truth,
+        ransac_scores,
+    )?;
     let threshold = config.evaluation.pose_success_threshold_rad;
     let evaluated: Vec<EvaluatedMeasure> = scores
         .iter()
@@ -195,6 +209,7 @@ pub fn run(config_path: &Path, cache_dir: &Path, reports_dir: &Path) -> Result<R
         timings: &timings,
         heat_map: heat_map.as_ref(),
         log: &log,
+        realism: &realism,
     })
     .with_context(|| format!("writing the report to {}", out_dir.display()))?;
     // The report is rewritten every run (it is cheap); it does not count

@@ -33,6 +33,8 @@ pub struct Summary {
     pub fabmap: Option<MeasureSummary>,
     /// How our ordering of the measures by onset compares with the chapter's.
     pub ordering: OrderingComparison,
+    /// How realistic the dataset looks to the measures.
+    pub realism: crate::stages::realism::Realism,
 }
 
 /// What the dataset holds.

@@ -158,6 +158,7 @@ pub fn markdown(summary: &Summary, timings: &[PerPairTiming]) -> String {
             t.label, t.pairs, t.mean_us, t.median_us, chapter
         );
     }
+    out.push_str(&crate::stages::realism::markdown(&summary.realism));
     out
 }
 

@@ -208,6 +208,8 @@ pub struct ReportInputs<'a> {
     pub heat_map: Option<&'a HeatMap>,
     /// The stages so far.
     pub log: &'a StageLog,
+    /// The dataset's realism figures.
+    pub realism: &'a crate::stages::realism::Realism,
 }
 
 /// Evaluates every measure and writes the whole report.
@@ -398,6 +400,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<()> {
         measures: summaries,
         fabmap: fabmap_summary,
         ordering,
+        realism: inputs.realism.clone(),
     };
     let mut json = serde_json::to_string_pretty(&summary)?;
     json.push('\n');

@@ -5,6 +5,7 @@ pub mod dataset_stage;
 pub mod fabmap_stage;
 pub mod features_stage;
 pub mod matching_stage;
+pub mod realism;
 pub mod scoring;
 pub mod training_stage;
 
