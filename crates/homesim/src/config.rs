@@ -80,7 +80,7 @@ pub struct RenderConfig {
     /// (0–50). Default 1.5.
     pub noise_sigma: f64,
     /// Standard deviation of the optics' blur, pixels (0–2; 0 turns it
-    /// off). Default 0.6.
+    /// off). Default 0.5.
     pub blur_sigma_px: f64,
     /// Power of each room's ceiling lamp (0–10): a surface at distance d,
     /// facing the lamp at angle θ, receives power · cos θ / d² on top of the
@@ -161,7 +161,7 @@ impl Default for RenderConfig {
             exposure: 1.0,
             gamma: 2.2,
             noise_sigma: 1.5,
-            blur_sigma_px: 0.6,
+            blur_sigma_px: 0.5,
             lamp_power: 1.0,
         }
     }
@@ -228,8 +228,8 @@ fn run(name: &str, home: &str, role: RunRole, images: u32, dynamics: f64) -> Run
 
 fn chapter_homes() -> Vec<HomeSpec> {
     vec![
-        home("almere", (6, 8), 0.8, false, true),
-        home("spaan", (5, 7), 0.7, false, false),
+        home("almere", (6, 8), 0.9, false, true),
+        home("spaan", (5, 7), 0.9, false, false),
         home("biron", (4, 6), 0.5, true, false),
     ]
 }

@@ -153,6 +153,7 @@ fn items(kind: RoomKind) -> Vec<Item> {
             (Rug, 0.3),
         ],
         RoomKind::Hallway => &[
+            (CoatRack, 0.8),
             (ShoeCabinet, 0.7),
             (Closet, 0.5),
             (Plant, 0.4),
@@ -195,6 +196,7 @@ fn dimensions(kind: FurnitureKind) -> ([f64; 2], [f64; 2], [f64; 2], bool) {
             [WALL_HEIGHT_M, WALL_HEIGHT_M],
             true,
         ),
+        CoatRack => ([0.6, 1.2], [0.3, 0.35], [1.7, 1.8], true),
     }
 }
 
@@ -519,7 +521,7 @@ impl Build<'_, '_> {
                     parts.extend(f.legs(0.05, h - thick, wood));
                 }
                 let area = f.area([0.05, w - 0.05], [0.05, d - 0.05]);
-                let count = self.rng.random_range(1..4 + (3.0 * self.clutter) as usize);
+                let count = self.rng.random_range(2..5 + (4.0 * self.clutter) as usize);
                 parts.extend(self.objects_on(area, h, count)?);
             }
             Chair => {
@@ -604,7 +606,7 @@ impl Build<'_, '_> {
                 let count = match kind {
                     Wardrobe => self.rng.random_range(0..3),
                     Nightstand => self.rng.random_range(1..3),
-                    _ => self.rng.random_range(1..3 + (3.0 * self.clutter) as usize),
+                    _ => self.rng.random_range(2..4 + (4.0 * self.clutter) as usize),
                 };
                 if kind == Nightstand || self.rng.random_bool(0.2) {
                     parts.extend(self.table_lamp(area, h));
@@ -631,7 +633,7 @@ impl Build<'_, '_> {
                 parts.push(f.part([0.0, w], [0.0, d - 0.08], [0.0, 0.1], Mats::all(body)));
                 parts.push(f.part([0.0, w], [0.0, d], [h - 0.04, h], Mats::all(top)));
                 let area = f.area([0.05, w - 0.05], [0.05, d - 0.1]);
-                let count = self.rng.random_range(2..4 + (5.0 * self.clutter) as usize);
+                let count = self.rng.random_range(3..5 + (6.0 * self.clutter) as usize);
                 parts.extend(self.objects_on(area, h, count)?);
             }
             Bed => {
@@ -737,6 +739,35 @@ impl Build<'_, '_> {
                     top: body,
                 };
                 parts.push(f.part([0.0, w], [0.0, d], [0.0, h], m));
+            }
+            CoatRack => {
+                let wood = self.wood();
+                parts.push(f.part([0.0, w], [0.0, 0.05], [h - 0.1, h], Mats::all(wood)));
+                let coats = self.rng.random_range(2..5);
+                let slot = w / coats as f64;
+                for k in 0..coats {
+                    let coat = self.fabric();
+                    let u0 = slot * k as f64 + self.rng.random_range(0.0..slot * 0.2);
+                    let bottom = self.rng.random_range(0.75..1.1);
+                    parts.push(f.part(
+                        [u0, u0 + slot * 0.85],
+                        [0.05, 0.22],
+                        [bottom, h - 0.12],
+                        Mats::all(coat),
+                    ));
+                }
+                for k in 0..self.rng.random_range(1..4) {
+                    let shoe = self.paint(0.02, 0.6);
+                    let u0 = 0.05 + 0.3 * k as f64;
+                    if u0 + 0.25 < w {
+                        parts.push(f.part(
+                            [u0, u0 + 0.25],
+                            [0.05, 0.3],
+                            [0.0, 0.1],
+                            Mats::all(shoe),
+                        ));
+                    }
+                }
             }
             WallCupboard => {
                 let fronts = self.fronts(0.4, 0.9);
@@ -884,11 +915,10 @@ impl Build<'_, '_> {
 /// Wall shelves with objects on them, on free wall spans of a room.
 fn wall_shelves(ctx: &mut Ctx, home: &mut Home, room: usize) -> Result<(), HomesimError> {
     let interior = home.interior(room);
-    let count = if ctx.rng.random_bool(0.5 * ctx.spec.clutter) {
-        1
-    } else {
-        0
-    };
+    let tries = 2;
+    let count = (0..tries)
+        .filter(|_| ctx.rng.random_bool(0.6 * ctx.spec.clutter))
+        .count();
     for _ in 0..count {
         let width = ctx.rng.random_range(0.6..1.2);
         let side = SIDES[ctx.rng.random_range(0..4)];
@@ -989,7 +1019,8 @@ pub(crate) fn ceiling_lamps(ctx: &mut Ctx, home: &mut Home) {
 }
 
 /// Removes furniture (last placed first) from rooms the robot cannot reach
-/// from the hallway.
+/// from the hallway, then from the hallway itself (which pieces there may
+/// cut in two).
 fn ensure_reachable(ctx: &mut Ctx, home: &mut Home) {
     let clear = ctx.config.robot_radius_m + 0.05;
     loop {
@@ -1000,7 +1031,11 @@ fn ensure_reachable(ctx: &mut Ctx, home: &mut Home) {
             .furniture
             .iter()
             .rposition(|f| f.room == room && f.is_obstacle())
-        {
+            .or_else(|| {
+                home.furniture
+                    .iter()
+                    .rposition(|f| f.room == 0 && f.is_obstacle())
+            }) {
             Some(i) => {
                 home.furniture.remove(i);
             }

@@ -23,11 +23,12 @@ const HALF_WALL_M: f64 = 0.05;
 /// Width of a door opening, metres.
 pub const DOOR_WIDTH_M: f64 = 0.9;
 /// Height of the top of a door opening, metres.
-const DOOR_HEIGHT_M: f64 = 2.05;
+pub(crate) const DOOR_HEIGHT_M: f64 = 2.05;
 /// Smallest side of a room (between wall centre lines), metres.
 const MIN_ROOM_M: f64 = 2.6;
-/// Furniture keeps this far from door openings, metres.
-const DOOR_KEEP_CLEAR_M: f64 = 0.8;
+/// Furniture keeps this far from door openings, metres (clear of the open
+/// door leaf beside each one, too).
+const DOOR_KEEP_CLEAR_M: f64 = 1.0;
 /// Boxes lower than this block the robot.
 pub(crate) const ROBOT_HEIGHT_M: f64 = 0.6;
 
@@ -93,6 +94,8 @@ pub enum FurnitureKind {
     FloorLamp,
     /// A built-in, floor-to-ceiling closet in a corner.
     Closet,
+    /// Coats on hooks, shoes below.
+    CoatRack,
 }
 
 /// A piece of furniture: a textured box.
@@ -477,6 +480,7 @@ pub(crate) fn generate(
         2.0,
     );
     surfaces(&mut ctx, &mut home);
+    crate::trim::fit_out(&mut ctx, &mut home);
     decorate(&mut ctx, &mut home)?;
     crate::furnish::ceiling_lamps(&mut ctx, &mut home);
     crate::furnish::furnish(&mut ctx, &mut home)?;
@@ -728,6 +732,15 @@ fn decorate(ctx: &mut Ctx, home: &mut Home) -> Result<(), HomesimError> {
                 }
             }
         }
+        // What already hangs on the walls (door frames and leaves).
+        for p in &home.posters {
+            for side in SIDES {
+                if against(side, &interior, p) {
+                    let (a, b) = side.along(p);
+                    taken.push((side, a - 0.1, b + 0.1));
+                }
+            }
+        }
         let outer: Vec<Side> = SIDES
             .into_iter()
             .filter(|s| match s {
@@ -773,6 +786,15 @@ fn decorate(ctx: &mut Ctx, home: &mut Home) -> Result<(), HomesimError> {
                 home.fixed
                     .push(Block::uniform(sill, sill_z - 0.04, sill_z, sill_mat));
                 home.posters.push(sill);
+                if sill_z > 0.6 && ctx.rng.random_bool(0.6) {
+                    let seed = ctx.seed(Family::Paint);
+                    let albedo = 0.6 + 0.3 * unit(seed, 12);
+                    let ribs = ctx.tiled(TextureSpec::Ribs { albedo, seed }, 0.5);
+                    let rad = side.place(&interior, glass + 0.1 * width, 0.8 * width, 0.07, 0.04);
+                    home.fixed
+                        .push(Block::uniform(rad, 0.15, sill_z - 0.12, ribs));
+                    home.posters.push(rad);
+                }
                 if curtains {
                     let albedo = ctx.rng.random_range(0.15..0.75);
                     let seed = ctx.seed(Family::Fabric);
@@ -793,9 +815,9 @@ fn decorate(ctx: &mut Ctx, home: &mut Home) -> Result<(), HomesimError> {
             continue;
         }
         let richness = match home.rooms[room].kind {
-            RoomKind::LivingRoom => 7.0,
-            RoomKind::Hallway | RoomKind::Bathroom => 3.0,
-            _ => 4.5,
+            RoomKind::LivingRoom => 9.0,
+            RoomKind::Hallway | RoomKind::Bathroom => 4.0,
+            _ => 6.0,
         };
         let posters = (spec.clutter * richness * ctx.rng.random_range(0.6..1.2)).round() as usize;
         let posters = if spec.feature_poor {
@@ -838,6 +860,19 @@ fn decorate(ctx: &mut Ctx, home: &mut Home) -> Result<(), HomesimError> {
     Ok(())
 }
 
+/// Whether a thin box stands against the wall on `side` of a room's interior.
+fn against(side: Side, interior: &Rect, p: &Rect) -> bool {
+    let near = match side {
+        Side::XMin => (p.x0_m - interior.x0_m).abs() < 0.1,
+        Side::XMax => (p.x1_m - interior.x1_m).abs() < 0.1,
+        Side::YMin => (p.y0_m - interior.y0_m).abs() < 0.1,
+        Side::YMax => (p.y1_m - interior.y1_m).abs() < 0.1,
+    };
+    let (a, b) = side.along(p);
+    let (lo, hi) = side.along(interior);
+    near && b > lo && a < hi && interior.grown(0.1).encloses(p)
+}
+
 /// Whether a door opening lies in the wall on `side` of room rectangle `r`.
 pub(crate) fn touches(side: Side, r: &Rect, opening: &Rect) -> bool {
     let (cx, cy) = opening.centre_m();
@@ -875,14 +910,18 @@ pub(crate) fn free_span(
     })
 }
 
-/// The first room whose interior has no free cell reachable from the hallway.
+/// The first room whose interior has no free cell reachable from the
+/// hallway (0 if the hallway has no free cell).
 pub(crate) fn unreachable_room(home: &Home, grid: &Grid, clear: f64) -> Option<usize> {
     let hall = home.interior(0);
-    let start = grid.free_cell_near(&hall, hall.centre_m(), clear)?;
+    // A hallway with no free cell at all is itself unreachable.
+    let Some(start) = grid.free_cell_near(&hall, hall.centre_m(), clear, None) else {
+        return Some(0);
+    };
     let reach = grid.reachable(start, clear);
     (1..home.rooms.len()).find(|&room| {
         let interior = home.interior(room);
-        grid.free_cell_near(&interior, interior.centre_m(), clear)
+        grid.free_cell_near(&interior, interior.centre_m(), clear, None)
             .is_none_or(|cell| !reach[cell])
     })
 }

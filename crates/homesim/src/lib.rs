@@ -65,6 +65,14 @@ mod scenario;
 mod scene;
 mod text;
 mod texture;
+mod trim;
+
+/// Version of what the generator makes of a config (homes, runs, rendered
+/// images). Bump it with every change that alters the output for an
+/// unchanged config, so that caches keyed on it (the main job's rendered
+/// dataset) are rebuilt; `tests/fingerprint.rs` fails until the version and
+/// the stored fingerprint of a tiny fixture agree with the code.
+pub const GENERATOR_VERSION: u32 = 3;
 
 pub use config::{CameraConfig, GroundTruthNoise, HomeSpec, HomesimConfig, RenderConfig, RunSpec};
 pub use floorplan::{FLOOR_PLAN_PX_PER_M, draw_floor_plan};

@@ -81,16 +81,18 @@ impl Grid {
     }
 
     /// The free cell (clearance at least `min_clear_m`) inside `region`
-    /// nearest to `target`; `None` if the region has no free cell.
+    /// nearest to `target`, among the `allowed` cells if given; `None` if
+    /// the region has no such cell.
     pub(crate) fn free_cell_near(
         &self,
         region: &Rect,
         target: (f64, f64),
         min_clear_m: f64,
+        allowed: Option<&[bool]>,
     ) -> Option<usize> {
         let mut best: Option<(f64, usize)> = None;
         for (cell, &c) in self.clearance.iter().enumerate() {
-            if (c as f64) < min_clear_m {
+            if (c as f64) < min_clear_m || allowed.is_some_and(|a| !a[cell]) {
                 continue;
             }
             let (x, y) = self.point(cell);

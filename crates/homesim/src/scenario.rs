@@ -438,6 +438,13 @@ fn walk(
     duration_s: f64,
     robot: bool,
 ) -> Option<(Path, Vec<State>)> {
+    // Waypoints only in cells connected to the hallway: a free cell in a
+    // pocket between furniture would have no path to the rest.
+    let hall = home.interior(0);
+    let reach = grid.reachable(
+        grid.free_cell_near(&hall, hall.centre_m(), plan_clear, None)?,
+        plan_clear,
+    );
     let mut points: Vec<(f64, f64)> = Vec::new();
     let mut junctions: Vec<usize> = Vec::new();
     let mut room = start_room;
@@ -463,8 +470,8 @@ fn walk(
                 cy + rng.random_range(-0.3..0.3) * interior.depth_m(),
             );
             let cell = grid
-                .free_cell_near(&interior, target, plan_clear + 0.1)
-                .or_else(|| grid.free_cell_near(&interior, target, plan_clear))?;
+                .free_cell_near(&interior, target, plan_clear + 0.1, Some(&reach))
+                .or_else(|| grid.free_cell_near(&interior, target, plan_clear, Some(&reach)))?;
             match current {
                 None => {
                     tour.push(grid.point(cell));

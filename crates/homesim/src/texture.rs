@@ -202,6 +202,10 @@ pub(crate) enum TextureSpec {
     /// Cupboard doors and drawers with gaps and handles (kitchen fronts,
     /// wardrobes, cabinets).
     Fronts { albedo: f32, seed: u64 },
+    /// A door leaf in one of several panel styles, with a handle.
+    Door { albedo: f32, seed: u64 },
+    /// Radiator ribs: narrow vertical fins.
+    Ribs { albedo: f32, seed: u64 },
     /// Packaging: colour bands, a brand word, small print, a logo (boxes,
     /// bottles, tins on surfaces).
     Label { seed: u64 },
@@ -240,6 +244,8 @@ impl TextureSpec {
             | Person { seed }
             | Leaves { seed }
             | Fronts { seed, .. }
+            | Door { seed, .. }
+            | Ribs { seed, .. }
             | Label { seed } => Some((0, seed)),
             PhotoCrop(crop) => Some((1 + crop.photo as u64, crop.cell as u64)),
             Uniform { .. } => None,
@@ -277,6 +283,8 @@ impl Texture {
             TextureSpec::Leaves { seed } => leaves(n, seed),
             TextureSpec::Fronts { albedo, seed } => fronts(n, albedo, seed),
             TextureSpec::Label { seed } => label(n, seed),
+            TextureSpec::Door { albedo, seed } => door(n, albedo, seed),
+            TextureSpec::Ribs { albedo, seed } => ribs(n, albedo, seed),
             TextureSpec::Uniform { albedo } => vec![albedo; n * n],
         };
         Ok(Self::from_level0(side, values))
@@ -1039,6 +1047,85 @@ fn fronts(n: usize, albedo: f32, seed: u64) -> Vec<f32> {
     img
 }
 
+/// A door leaf: flush or with two to six inset panels or a glazed top,
+/// faint grain, and a lever handle at the usual height (texture row 0.47 of
+/// a 2 m leaf).
+fn door(n: usize, albedo: f32, seed: u64) -> Vec<f32> {
+    let mut r = rng(seed);
+    let nf = n as f32;
+    let grain = fractal_noise(n, 4, 3, &mut r);
+    let mut img: Vec<f32> = grain
+        .iter()
+        .map(|g| (albedo * (1.0 + 0.05 * g)).clamp(0.0, 1.0))
+        .collect();
+    let (cols, rows, glazed) = match r.random_range(0..5) {
+        0 => (0, 0, false),
+        1 => (2, 1, false),
+        2 => (2, 2, false),
+        3 => (2, 3, false),
+        _ => (1, 2, true),
+    };
+    let line = (nf * 0.012).max(1.0);
+    let edge_v = albedo * r.random_range(0.6..0.8);
+    let margin = nf * 0.12;
+    for c in 0..cols {
+        for k in 0..rows {
+            let w = (nf - 2.0 * margin) / cols as f32;
+            let h = (nf - 2.0 * margin) / rows as f32;
+            let x0 = margin + w * c as f32 + line * 2.0;
+            let y0 = margin + h * k as f32 + line * 2.0;
+            let (x1, y1) = (x0 + w - line * 4.0, y0 + h - line * 4.0);
+            if glazed && k == 0 {
+                rect(
+                    &mut img,
+                    n,
+                    [x0, y0, x1, y1],
+                    r.random_range(0.15..0.35),
+                    false,
+                );
+            }
+            for bar in [
+                [x0, y0, x1, y0 + line],
+                [x0, y1 - line, x1, y1],
+                [x0, y0, x0 + line, y1],
+                [x1 - line, y0, x1, y1],
+            ] {
+                rect(&mut img, n, bar, edge_v, false);
+            }
+        }
+    }
+    let handle_v = if albedo > 0.5 { 0.1 } else { 0.85 };
+    let hy = nf * 0.47;
+    rect(
+        &mut img,
+        n,
+        [nf * 0.82, hy - line, nf * 0.95, hy + line],
+        handle_v,
+        false,
+    );
+    rect(
+        &mut img,
+        n,
+        [nf * 0.9, hy - line * 3.0, nf * 0.94, hy + line * 3.0],
+        handle_v,
+        false,
+    );
+    img
+}
+
+/// Radiator fins: vertical ribs with a highlight and a shadow each.
+fn ribs(n: usize, albedo: f32, seed: u64) -> Vec<f32> {
+    let mut r = rng(seed);
+    let period = [6usize, 8, 12][r.random_range(0..3)].min(n).max(2);
+    (0..n * n)
+        .map(|i| {
+            let x = (i % n) % period;
+            let t = x as f32 / period as f32;
+            (albedo * (0.75 + 0.4 * (t * std::f32::consts::PI).sin())).clamp(0.0, 1.0)
+        })
+        .collect()
+}
+
 /// Packaging: a base colour, bands, a brand word in large print, lines of
 /// small print and a logo.
 fn label(n: usize, seed: u64) -> Vec<f32> {
@@ -1111,23 +1198,63 @@ fn label(n: usize, seed: u64) -> Vec<f32> {
     img
 }
 
+/// Cloth: a weave with faint noise, and in most cases a pattern that
+/// tiles with the texture: stripes, checks, dots or a scattered floral
+/// print, each in its own contrast.
 fn fabric(n: usize, albedo: f32, seed: u64) -> Vec<f32> {
     let mut r = rng(seed);
     let noise = fractal_noise(n, 8, 3, &mut r);
-    let stripes = r.random_bool(0.4);
-    let period = [8usize, 16, 32][r.random_range(0..3)].min(n);
-    (0..n * n)
+    let period = [8usize, 16, 32, 64][r.random_range(0..4)].min(n).max(2);
+    let contrast = r.random_range(0.15..0.45f32);
+    let pattern = r.random_range(0..5);
+    let mut img: Vec<f32> = (0..n * n)
         .map(|i| {
             let (x, y) = (i % n, i / n);
             let weave = if (x + y) % 2 == 0 { 0.03 } else { -0.03 };
-            let stripe = if stripes && (x % period) < period / 3 {
-                -0.2
-            } else {
-                0.0
+            let band = |c: usize| (c % period) < period / 3;
+            let motif = match pattern {
+                1 if band(x) => -contrast,
+                2 if band(x) != band(y) => -contrast,
+                2 if band(x) && band(y) => -contrast * 1.6,
+                _ => 0.0,
             };
-            (albedo * (1.0 + weave + stripe + 0.1 * noise[i])).clamp(0.0, 1.0)
+            (albedo * (1.0 + weave + motif + 0.1 * noise[i])).clamp(0.0, 1.0)
         })
-        .collect()
+        .collect();
+    let ink = (albedo
+        * if r.random_bool(0.5) {
+            1.0 - contrast * 1.5
+        } else {
+            1.0 + contrast * 1.5
+        })
+    .clamp(0.02, 0.98);
+    match pattern {
+        3 => {
+            // Dots on a grid, wrapping.
+            let step = n / (n / period).max(1);
+            for gy in (0..n).step_by(step.max(1)) {
+                for gx in (0..n).step_by(step.max(1)) {
+                    let c = [gx as f32 + step as f32 * 0.5, gy as f32 + step as f32 * 0.5];
+                    circle(&mut img, n, c, step as f32 * 0.22, ink, true);
+                }
+            }
+        }
+        4 => {
+            // A scattered print of petals round a centre.
+            for _ in 0..r.random_range(12..40) {
+                let c = [r.random_range(0.0..n as f32), r.random_range(0.0..n as f32)];
+                let size = n as f32 * r.random_range(0.03..0.07f32);
+                for k in 0..5 {
+                    let a = k as f32 * std::f32::consts::TAU / 5.0;
+                    let p = [c[0] + size * a.cos(), c[1] + size * a.sin()];
+                    circle(&mut img, n, p, size * 0.55, ink, true);
+                }
+                circle(&mut img, n, c, size * 0.4, albedo, true);
+            }
+        }
+        _ => {}
+    }
+    img
 }
 
 fn person(n: usize, seed: u64) -> Vec<f32> {

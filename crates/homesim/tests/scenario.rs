@@ -397,7 +397,7 @@ fn shared_fraction_controls_furniture_bought_in_the_same_shop() {
         config.shared_fraction = fraction;
         // The chapter's home sizes: more furniture to compare.
         config.homes = HomesimConfig::default().homes;
-        let scenario = Scenario::generate(&config).expect("generates");
+        let scenario = Scenario::generate(&config).unwrap_or_else(|e| panic!("{fraction}: {e}"));
         let homes = scenario.homes();
         let mut count = 0;
         for (i, a) in homes.iter().enumerate() {

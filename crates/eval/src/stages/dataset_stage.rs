@@ -14,9 +14,10 @@ use crate::config::LoadedConfig;
 use crate::progress;
 use crate::stages::{Provenance, StageLog};
 
-/// Format version of the rendered dataset folders; bump it when the
-/// renderer's output changes for the same config.
-const RENDER_VERSION: u32 = 2;
+/// Format version of the rendered dataset folders this stage writes; what
+/// the generator renders into them is versioned by
+/// [`homesim::GENERATOR_VERSION`], which is part of the key.
+const RENDER_VERSION: u32 = 1;
 
 /// The dataset of a run and the key the later stages build on.
 pub struct PreparedDataset {
@@ -45,7 +46,12 @@ pub fn prepare(
     let config = loaded
         .homesim()?
         .expect("a dataset is either a folder or synthetic");
-    let key = CacheKey::new("homesim", RENDER_VERSION, &config, &[]);
+    let key = CacheKey::new(
+        "homesim",
+        RENDER_VERSION,
+        &(&config, homesim::GENERATOR_VERSION),
+        &[],
+    );
     let dir = cache.entry_dir("datasets", &key)?;
     let scenario =
         homesim::Scenario::generate(&config).context("generating the synthetic homes")?;
