@@ -54,6 +54,20 @@ pub struct EvalConfig {
     /// What the report shows.
     #[serde(default)]
     pub report: ReportConfig,
+    /// Run the whole experiment once per generator seed of the synthetic
+    /// homes and summarise the spread ([`crate::sweep`]). Default: none (one
+    /// run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sweep: Option<SweepConfig>,
+}
+
+/// A sweep over generated home sets: one set of homes is one sample.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SweepConfig {
+    /// The generator seeds (`[dataset.homesim] seed`), 2 to 50 distinct
+    /// values up to 2⁶³ − 1; each gives its own homes, runs and report.
+    pub generator_seeds: Vec<u64>,
 }
 
 fn default_seed() -> u64 {
@@ -252,6 +266,7 @@ impl Default for ReportConfig {
 }
 
 /// A loaded configuration and where it came from.
+#[derive(Clone, Debug)]
 pub struct LoadedConfig {
     /// The configuration.
     pub config: EvalConfig,
@@ -342,6 +357,28 @@ fn validate(loaded: &LoadedConfig) -> Result<()> {
     if config.measures.is_empty() {
         bail!("measures: at least one measure is required");
     }
+    if let Some(sweep) = &config.sweep {
+        let seeds = &sweep.generator_seeds;
+        if !(2..=50).contains(&seeds.len()) {
+            bail!(
+                "sweep.generator_seeds: give 2 to 50 seeds, got {}",
+                seeds.len()
+            );
+        }
+        for (k, seed) in seeds.iter().enumerate() {
+            if seeds[..k].contains(seed) {
+                bail!("sweep.generator_seeds[{k}]: {seed} is listed twice");
+            }
+            if *seed > i64::MAX as u64 {
+                bail!("sweep.generator_seeds[{k}]: {seed} is above 2^63 - 1");
+            }
+        }
+        if !matches!(config.dataset, DatasetSource::Synthetic { .. }) {
+            bail!(
+                "sweep: a seed sweep needs a synthetic dataset ([dataset] source = \"synthetic\")"
+            );
+        }
+    }
     for (k, measure) in config.measures.iter().enumerate() {
         if config.measures[..k].contains(measure) {
             bail!("measures[{k}]: {} is listed twice", measure.label());
@@ -426,51 +463,40 @@ mod tests {
 
     #[test]
     fn unknown_keys_are_named() {
-        let error = load_text(&format!("{MINIMAL}colour = true\n"))
-            .err()
-            .expect("refused");
+        let error = load_text(&format!("{MINIMAL}colour = true\n")).expect_err("refused");
         assert!(format!("{error:#}").contains("colour"), "{error:#}");
         let error = load_text(&format!(
             "{MINIMAL}[matching]\nratio = 0.8\nmutual = true\n"
         ))
-        .err()
-        .expect("refused");
+        .expect_err("refused");
         assert!(format!("{error:#}").contains("mutual"), "{error:#}");
-        let error = load_text(&format!("{MINIMAL}[dataset.homesim]\nsed = 3\n"))
-            .err()
-            .expect("refused");
+        let error =
+            load_text(&format!("{MINIMAL}[dataset.homesim]\nsed = 3\n")).expect_err("refused");
         assert!(format!("{error:#}").contains("sed"), "{error:#}");
-        let error = load_text(&format!("{MINIMAL}[[measures]]\nkind = \"sift\"\n"))
-            .err()
-            .expect("refused");
+        let error =
+            load_text(&format!("{MINIMAL}[[measures]]\nkind = \"sift\"\n")).expect_err("refused");
         assert!(format!("{error:#}").contains("sift"), "{error:#}");
     }
 
     #[test]
     fn out_of_range_values_are_named() {
-        let error = load_text(&format!("{MINIMAL}[pairs]\nfraction = 1.5\n"))
-            .err()
-            .expect("refused");
+        let error = load_text(&format!("{MINIMAL}[pairs]\nfraction = 1.5\n")).expect_err("refused");
         assert!(format!("{error:#}").contains("pairs.fraction"), "{error:#}");
-        let error = load_text(&format!("{MINIMAL}[matching]\nratio = 2.0\n"))
-            .err()
-            .expect("refused");
+        let error = load_text(&format!("{MINIMAL}[matching]\nratio = 2.0\n")).expect_err("refused");
         assert!(format!("{error:#}").contains("matching"), "{error:#}");
         let twice =
             format!("{MINIMAL}[[measures]]\nkind = \"ransac\"\n[[measures]]\nkind = \"ransac\"\n");
-        let error = load_text(&twice).err().expect("refused");
+        let error = load_text(&twice).expect_err("refused");
         assert!(format!("{error:#}").contains("measures[1]"), "{error:#}");
         let error = load_text("name = \"bad name\"\n[dataset]\nsource = \"synthetic\"\n")
-            .err()
-            .expect("refused");
+            .expect_err("refused");
         assert!(format!("{error:#}").contains("name"), "{error:#}");
     }
 
     #[test]
     fn a_missing_dataset_folder_is_named() {
         let error = load_text("name = \"t\"\n[dataset]\nsource = \"folder\"\npath = \"nowhere\"\n")
-            .err()
-            .expect("refused");
+            .expect_err("refused");
         assert!(format!("{error:#}").contains("nowhere"), "{error:#}");
     }
 }

@@ -13,3 +13,4 @@ pub mod pipeline;
 pub mod progress;
 pub mod report;
 pub mod stages;
+pub mod sweep;

@@ -35,9 +35,13 @@ fn main() -> ExitCode {
     let result = match (cli.command, cli.config) {
         (Some(Command::Pose(args)), _) => eval::commands::pose(&args),
         (Some(Command::Fabmap(args)), _) => eval::commands::fabmap(&args),
-        (None, Some(config)) => {
-            eval::pipeline::run(&config, &cli.cache_dir, &cli.reports_dir).map(|_| ())
-        }
+        (None, Some(config)) => eval::config::load(&config).and_then(|loaded| {
+            if loaded.config.sweep.is_some() {
+                eval::sweep::run(&loaded, &cli.cache_dir, &cli.reports_dir).map(|_| ())
+            } else {
+                eval::pipeline::run_loaded(&loaded, &cli.cache_dir, &cli.reports_dir).map(|_| ())
+            }
+        }),
         (None, None) => {
             eprintln!(
                 "error: give a configuration file (e.g. configs/homes.toml) or a command; see --help"

@@ -28,17 +28,35 @@ pub struct RunOutcome {
     pub all_from_cache: bool,
     /// Each stage's name and provenance.
     pub stages: Vec<(String, crate::stages::Provenance)>,
+    /// What `summary.json` holds.
+    pub summary: report::Summary,
 }
 
 /// Runs the whole experiment of a configuration file and writes its report
-/// to `<reports_dir>/<name>/`.
+/// to `<reports_dir>/<name>/` (a seed sweep is run by [`crate::sweep::run`]).
 pub fn run(config_path: &Path, cache_dir: &Path, reports_dir: &Path) -> Result<RunOutcome> {
     let loaded = config::load(config_path)?;
+    if loaded.config.sweep.is_some() {
+        anyhow::bail!(
+            "{}: this configuration is a seed sweep ([sweep]); run it with `eval {}`",
+            config_path.display(),
+            config_path.display()
+        );
+    }
+    run_loaded(&loaded, cache_dir, reports_dir)
+}
+
+/// [`run`] on a loaded configuration.
+pub fn run_loaded(
+    loaded: &config::LoadedConfig,
+    cache_dir: &Path,
+    reports_dir: &Path,
+) -> Result<RunOutcome> {
     let config = &loaded.config;
     let cache = Cache::open(cache_dir)?;
     let mut log = StageLog::default();
 
-    let prepared = dataset_stage::prepare(&loaded, &cache, &mut log)?;
+    let prepared = dataset_stage::prepare(loaded, &cache, &mut log)?;
     let dataset = &prepared.dataset;
     let features = features_stage::extract_all(dataset, &config.features, &cache, &mut log)?;
     print_dataset(dataset, &features);
@@ -196,9 +214,9 @@ pub fn run(config_path: &Path, cache_dir: &Path, reports_dir: &Path) -> Result<R
         })
         .transpose()?;
     let out_dir = reports_dir.join(&config.name);
-    report::write::write_report(&report::write::ReportInputs {
+    let summary = report::write::write_report(&report::write::ReportInputs {
         out_dir: &out_dir,
-        loaded: &loaded,
+        loaded,
         prepared: &prepared,
         features: &features,
         homes: &homes,
@@ -225,6 +243,7 @@ pub fn run(config_path: &Path, cache_dir: &Path, reports_dir: &Path) -> Result<R
             .iter()
             .map(|r| (r.name.clone(), r.provenance))
             .collect(),
+        summary,
     })
 }
 

@@ -256,3 +256,49 @@ fn check_baseline(summary: &Value) {
         failures.join("\n")
     );
 }
+
+#[test]
+fn a_seed_sweep_runs_every_home_set_and_summarises_them() {
+    let temp = tempfile::tempdir().expect("tempdir");
+    let dir = temp.path();
+    let config = dir.join("sweep.toml");
+    let ci = std::fs::read_to_string(workspace_root().join("configs/ci.toml")).expect("ci.toml");
+    let text = ci.replace("name = \"ci\"", "name = \"ci-seeds\"")
+        + "\n[sweep]\ngenerator_seeds = [7, 8]\n";
+    std::fs::write(&config, text).expect("write the sweep config");
+    let loaded = eval::config::load(&config).expect("the sweep config loads");
+    // A sweep config is refused by the single-run entry point, with a hint.
+    let refused = eval::pipeline::run(&config, &dir.join("cache"), &dir.join("reports"));
+    assert!(format!("{:#}", refused.expect_err("refused")).contains("seed sweep"));
+    let out = eval::sweep::run(&loaded, &dir.join("cache"), &dir.join("reports")).expect("runs");
+    let sweep: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("seeds.json")).expect("seeds.json"))
+            .expect("parses");
+    assert_eq!(sweep["generator_seeds"], serde_json::json!([7, 8]));
+    // Each seed's own report agrees with what the sweep recorded of it, and
+    // the two seeds rendered different homes.
+    let mut datasets = Vec::new();
+    for (k, seed) in [7, 8].iter().enumerate() {
+        let summary: Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join(format!("ci-seeds-{seed}/summary.json")))
+                .expect("the seed's summary"),
+        )
+        .expect("parses");
+        datasets.push(summary["dataset"]["name"].clone());
+        for (label, onset, ..) in guarded(&summary) {
+            let m = sweep["measures"]
+                .as_array()
+                .expect("measures")
+                .iter()
+                .find(|m| m["label"] == label.as_str())
+                .expect("every measure is in the sweep");
+            assert_eq!(m["onsets"][k].as_u64(), Some(onset), "{label}, seed {seed}");
+        }
+    }
+    assert_ne!(datasets[0], datasets[1]);
+    assert!(
+        std::fs::read_to_string(out.join("seeds.md"))
+            .expect("seeds.md")
+            .contains("| seed | ours |")
+    );
+}

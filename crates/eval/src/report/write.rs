@@ -212,8 +212,9 @@ pub struct ReportInputs<'a> {
     pub realism: &'a crate::stages::realism::Realism,
 }
 
-/// Evaluates every measure and writes the whole report.
-pub fn write_report(inputs: &ReportInputs<'_>) -> Result<()> {
+/// Evaluates every measure and writes the whole report; returns what
+/// `summary.json` holds.
+pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
     let out = inputs.out_dir;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let config = &inputs.loaded.config;
@@ -429,7 +430,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<()> {
         &out.join("index.html"),
         html::page(&title, &tables, &page).as_bytes(),
     )?;
-    Ok(())
+    Ok(summary)
 }
 
 /// A file-name-safe form of a label.
