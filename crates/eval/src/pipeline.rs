@@ -104,6 +104,7 @@ pub fn run_loaded(
     };
 
     let mut measures: Vec<Box<dyn PairMeasure>> = Vec::new();
+    let mut ransac = None;
     let mut sweep = None;
     let mut heat_map_tables = Vec::new();
     for kind in &config.measures {
@@ -122,10 +123,12 @@ pub fn run_loaded(
                 if let Some(sweep) = &sweep {
                     estimator.threshold_rad = sweep.chosen_rad;
                 }
-                measures.push(Box::new(RansacMeasure {
+                let measure = RansacMeasure {
                     config: estimator,
                     seed: config.seed,
-                }));
+                };
+                ransac = Some(measure.clone());
+                measures.push(Box::new(measure));
             }
             MeasureKind::Lut { bins, posterior } => {
                 let mut lut_config = config.lut;
@@ -173,6 +176,13 @@ pub fn run_loaded(
         .filter(|k| **k != MeasureKind::Fabmap)
         .position(|k| *k == MeasureKind::Ransac)
         .map(|i| scores[i].scores.as_slice());
+    let generator = loaded.homesim()?;
+    let control = generator.as_ref().map(|generator| realism::Control {
+        generator,
+        surf: &config.features,
+        matching: &config.matching,
+        ransac: ransac.as_ref(),
+    });
     let realism = realism::compute(
         dataset,
         &features,
@@ -180,6 +190,7 @@ pub fn run_loaded(
         &evaluation_store,
         &truth,
         ransac_scores,
+        control.as_ref(),
     )?;
     let threshold = config.evaluation.pose_success_threshold_rad;
     let evaluated: Vec<EvaluatedMeasure> = scores

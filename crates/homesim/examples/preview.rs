@@ -1,4 +1,5 @@
-//! Writes a few rendered panoramas and the floor plans of a preset to a folder,
+//! Writes a few rendered panoramas, the floor plans and two unrelated control
+//! images of a preset to a folder,
 //! for looking at the data: `cargo run --release -p homesim --example preview -- OUT [tiny|quick|chapter]`.
 
 use homesim::{HomesimConfig, Scenario, draw_floor_plan};
@@ -90,6 +91,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             (b - a) / 1e6 / n as f64
         ),
         _ => println!("{n} images: {wall:.1} ms wall per image"),
+    }
+    // Two of the images that cannot alias with any home (the report's
+    // "unrelated" control).
+    for k in 0..2 {
+        homesim::unrelated_panorama(&config, k)?.save(out.join(format!("unrelated_{k}.png")))?;
     }
     Ok(())
 }

@@ -66,6 +66,7 @@ mod scene;
 mod text;
 mod texture;
 mod trim;
+mod unrelated;
 
 /// Version of what the generator makes of a config (homes, runs, rendered
 /// images). Bump it with every change that alters the output for an
@@ -79,6 +80,7 @@ pub use floorplan::{FLOOR_PLAN_PX_PER_M, draw_floor_plan};
 pub use home::{DOOR_WIDTH_M, Door, Furniture, FurnitureKind, Home, Room, RoomKind, WALL_HEIGHT_M};
 pub use scenario::{Marker, Scenario, Shot, SimRun};
 pub use scene::Rect;
+pub use unrelated::unrelated_panorama;
 
 /// Why a scenario could not be made.
 #[derive(Debug, thiserror::Error)]

@@ -13,6 +13,7 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use rand_pcg::Pcg64Mcg;
 
+use crate::config::HomesimConfig;
 use crate::scenario::Scenario;
 use crate::scene::{Block, Mapping, MatId, mix};
 use crate::texture::Texture;
@@ -206,14 +207,23 @@ pub(crate) fn render(scn: &Scenario, run: usize, image: usize) -> GrayImage {
     }
 
     let scale = config.render.exposure as f32 / (ss * ss) as f32;
+    let noise_seed = mix(&[config.seed, NOISE_SALT, run as u64, image as u64]);
+    expose(config, &mut accum, w, h, scale, noise_seed)
+}
+
+/// The camera's side of an image: blur, exposure (`scale` times the
+/// column-major `w × h` radiance sums), the gamma curve and seeded sensor
+/// noise.
+pub(crate) fn expose(
+    config: &HomesimConfig,
+    accum: &mut [f32],
+    w: usize,
+    h: usize,
+    scale: f32,
+    noise_seed: u64,
+) -> GrayImage {
     if config.render.blur_sigma_px > 0.0 {
-        blur(
-            &mut accum,
-            w,
-            h,
-            config.render.blur_sigma_px as f32,
-            1.5 / scale,
-        );
+        blur(accum, w, h, config.render.blur_sigma_px as f32, 1.5 / scale);
     }
     let gamma = config.render.gamma;
     let lut: Vec<f32> = (0..LUT_SIZE)
@@ -223,8 +233,7 @@ pub(crate) fn render(scn: &Scenario, run: usize, image: usize) -> GrayImage {
         })
         .collect();
     let sigma = config.render.noise_sigma;
-    let mut rng =
-        Pcg64Mcg::seed_from_u64(mix(&[config.seed, NOISE_SALT, run as u64, image as u64]));
+    let mut rng = Pcg64Mcg::seed_from_u64(noise_seed);
     let noise = (sigma > 0.0)
         .then(|| Normal::new(0.0f32, sigma as f32).expect("validated: finite, positive"));
     let mut out = GrayImage::new(w as u32, h as u32);

@@ -76,7 +76,7 @@ pub fn pair_sets(
 
 /// The descriptors of one image as the matcher reads them, with the
 /// Laplacian signs when the configuration gates on them.
-fn descriptor_set<'a>(
+pub(crate) fn descriptor_set<'a>(
     features: &'a ImageFeatures,
     image: ImageId,
     config: &MatchConfig,

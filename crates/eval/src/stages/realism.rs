@@ -5,17 +5,40 @@
 //! which in real homes look like unrelated pairs (a handful of chance
 //! matches, no consistent pose).
 //!
+//! For synthetic homes the tail is also shown for pairs that cannot alias
+//! at all: evaluation images matched with the generator's unrelated
+//! mosaics ([`homesim::unrelated_panorama`]).
+//!
 //! Inliers come from the RANSAC measure's similarity (Eq. 4.2:
 //! `S_R = inliers / ½ (F_i + F_j)`), so they are counted as the measure
-//! counted them.
+//! counted them; the control pairs run the same estimator.
 
 use anyhow::{Context, Result};
-use correspondences::CorrespondenceStore;
-use dataset::{Dataset, RunRole};
+use correspondences::{CorrespondenceStore, DescriptorSet, MatchConfig};
+use dataset::{BearingPair, Dataset, ImageId, PairId, RunRole};
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::stages::features_stage::ImageFeatures;
-use crate::stages::scoring::{PairScore, PairTruth};
+use crate::stages::matching_stage::descriptor_set;
+use crate::stages::scoring::{PairScore, PairTruth, RansacMeasure};
+
+/// Unrelated control images, and evaluation images each is matched with.
+const CONTROL_IMAGES: u64 = 64;
+const CONTROL_PARTNERS: usize = 256;
+
+/// What the unrelated control pairs need: the generator of the synthetic
+/// homes, the feature and matching settings, the RANSAC measure if it ran.
+pub struct Control<'a> {
+    /// The synthetic homes' generator config (its seed, camera and camera model).
+    pub generator: &'a homesim::HomesimConfig,
+    /// Feature extraction, as for the dataset's images.
+    pub surf: &'a features::SurfConfig,
+    /// Matching, as for the evaluation pairs.
+    pub matching: &'a MatchConfig,
+    /// The RANSAC measure with its chosen threshold.
+    pub ransac: Option<&'a RansacMeasure>,
+}
 
 /// Upper edges of the distance bins, metres (the last bin is open).
 const DISTANCE_EDGES_M: [f64; 6] = [0.5, 1.0, 2.0, 3.0, 5.0, 8.0];
@@ -32,6 +55,10 @@ pub struct Realism {
     /// Same-home pairs more than the last distance edge apart: pairs of one
     /// home that rarely see the same things, for comparison.
     pub same_home_far: Tail,
+    /// Evaluation images matched with unrelated mosaics (synthetic homes only).
+    pub unrelated: Option<Tail>,
+    /// Mean features per unrelated mosaic (chance matches grow with it).
+    pub unrelated_mean_features: Option<f64>,
 }
 
 /// Features per image of one home's evaluation images.
@@ -134,6 +161,7 @@ pub fn compute(
     store: &CorrespondenceStore,
     truth: &[PairTruth],
     ransac: Option<&[PairScore]>,
+    control: Option<&Control>,
 ) -> Result<Realism> {
     let features_per_image = homes
         .iter()
@@ -197,6 +225,9 @@ pub fn compute(
         matches_by[group * bins + bin].push(matches);
         inliers_by[group * bins + bin].push(inliers);
     }
+    let unrelated = control
+        .map(|c| unrelated_tail(dataset, features, c))
+        .transpose()?;
     let mut by_distance = Vec::new();
     for group in 0..groups {
         for bin in 0..bins {
@@ -233,7 +264,80 @@ pub fn compute(
             matches: quantiles(far_m),
             inliers: quantiles(far_i),
         },
+        unrelated_mean_features: unrelated.as_ref().map(|u| u.1),
+        unrelated: unrelated.map(|u| u.0),
     })
+}
+
+/// Matches and RANSAC inliers of evaluation images (evenly spaced) against
+/// the generator's unrelated mosaics, and the mosaics' mean feature count.
+fn unrelated_tail(dataset: &Dataset, features: &ImageFeatures, c: &Control) -> Result<(Tail, f64)> {
+    let wraps = dataset.camera.wraps_horizontally();
+    let controls: Vec<features::Features> = (0..CONTROL_IMAGES)
+        .into_par_iter()
+        .map(|k| -> Result<features::Features> {
+            let image = homesim::unrelated_panorama(c.generator, k)
+                .context("rendering an unrelated control image")?;
+            features::extract(&image, c.surf, wraps).context("features of a control image")
+        })
+        .collect::<Result<_>>()?;
+    let signs: Vec<Vec<bool>> = controls
+        .iter()
+        .map(|f| f.keypoints().iter().map(|k| k.laplacian_positive).collect())
+        .collect();
+    let bearings: Vec<Vec<dataset::Bearing>> = controls
+        .iter()
+        .map(|f| f.bearings(&dataset.camera))
+        .collect();
+    let evaluation: Vec<ImageId> = (0..dataset.runs.len())
+        .filter(|&r| dataset.runs[r].role == RunRole::Evaluation)
+        .flat_map(|r| dataset.run_images(r))
+        .collect();
+    let step = (evaluation.len() / CONTROL_PARTNERS).max(1);
+    let partners: Vec<ImageId> = evaluation
+        .iter()
+        .step_by(step)
+        .take(CONTROL_PARTNERS)
+        .copied()
+        .collect();
+    let first_control = u32::try_from(dataset.images.len()).context("image ids are u32")?;
+    let counts: Vec<(u64, u64)> = (0..controls.len() * partners.len())
+        .into_par_iter()
+        .map(|index| -> Result<(u64, u64)> {
+            let (k, partner) = (index / partners.len(), partners[index % partners.len()]);
+            let gating = c.matching.laplacian_gating.then(|| signs[k].as_slice());
+            let control = DescriptorSet::new(controls[k].descriptors(), controls[k].dim(), gating)
+                .context("control descriptors")?;
+            let matches = correspondences::match_descriptors(
+                &control,
+                &descriptor_set(features, partner, c.matching),
+                c.matching,
+            )
+            .context("matching a control pair")?;
+            let inliers = c.ransac.map_or(0, |ransac| {
+                let pairs: Vec<BearingPair> = matches
+                    .iter()
+                    .map(|m| BearingPair {
+                        in_i: bearings[k][m.i as usize],
+                        in_j: features.bearings[partner.index()][m.j as usize],
+                    })
+                    .collect();
+                let id = ImageId(first_control + k as u32);
+                let pair = PairId::new(id, partner).expect("a control is not an evaluation image");
+                let mut rng = pose::pair_rng(ransac.seed, pair);
+                let (f_c, f_p) = (controls[k].len(), features.per_image[partner.index()].len());
+                pose::ransac_similarity(&pairs, f_c, f_p, &ransac.config, &mut rng).inliers as u64
+            });
+            Ok((matches.len() as u64, inliers))
+        })
+        .collect::<Result<_>>()?;
+    let lengths: Vec<u64> = controls.iter().map(|f| f.len() as u64).collect();
+    let tail = Tail {
+        pairs: counts.len() as u64,
+        matches: quantiles(counts.iter().map(|c| c.0).collect()),
+        inliers: quantiles(counts.iter().map(|c| c.1).collect()),
+    };
+    Ok((tail, mean(&lengths)))
 }
 
 /// The realism section of `tables.md`.
@@ -269,19 +373,28 @@ pub fn markdown(r: &Realism) -> String {
     }
     s.push_str(
         "\nThe tail of cross-home pairs (which should look like unrelated pairs) beside \
-         same-home pairs far apart:\n\n",
+         same-home pairs far apart and, for synthetic homes, evaluation images matched with \
+         mosaics of textures no home has:\n\n",
     );
     s.push_str("| pairs | count | matches: median / p99 / p99.9 / max | inliers: median / p99 / p99.9 / max |\n|---|---|---|---|\n");
-    for (name, t) in [
+    let unrelated = r.unrelated.as_ref().map(|t| ("unrelated mosaics", t));
+    let rows = [
         ("cross-home", &r.cross_home),
         ("same home, far apart", &r.same_home_far),
-    ] {
+    ];
+    for (name, t) in rows.into_iter().chain(unrelated) {
         let q = |q: &Quantiles| format!("{} / {} / {} / {}", q.median, q.p99, q.p999, q.max);
         s.push_str(&format!(
             "| {name} | {} | {} | {} |\n",
             t.pairs,
             q(&t.matches),
             q(&t.inliers)
+        ));
+    }
+    if let Some(f) = r.unrelated_mean_features {
+        s.push_str(&format!(
+            "\nThe mosaics have {f:.0} features per image on average; chance matches grow with \
+             the feature counts of both images.\n"
         ));
     }
     s.push('\n');

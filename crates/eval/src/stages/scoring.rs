@@ -103,6 +103,7 @@ impl PairMeasure for FeaturesMeasure {
 
 /// Eq. 4.2: inliers of the planar pose from RANSAC + IRLS over the mean
 /// feature count; the RNG of each pair derives from (seed, pair).
+#[derive(Clone)]
 pub struct RansacMeasure {
     /// The estimator's settings (threshold chosen on the training run).
     pub config: pose::RansacConfig,
