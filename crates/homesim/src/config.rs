@@ -49,7 +49,7 @@ pub struct HomesimConfig {
     pub texture_px: u32,
 }
 
-/// The panoramic camera (HOMESIM.md §3).
+/// The panoramic camera (`docs/homes.md` §4).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraConfig {
@@ -88,7 +88,7 @@ pub struct RenderConfig {
     pub lamp_power: f64,
 }
 
-/// One home's generator settings (HOMESIM.md §1).
+/// One home's generator settings (`docs/homes.md` §1–§3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct HomeSpec {
@@ -107,7 +107,7 @@ pub struct HomeSpec {
     pub feature_poor_hallway: bool,
 }
 
-/// One drive of the robot (HOMESIM.md §2). Give exactly one of `images` and
+/// One drive of the robot (`docs/homes.md` §7). Give exactly one of `images` and
 /// `duration_s`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -132,7 +132,7 @@ pub struct RunSpec {
     pub dynamics: f64,
 }
 
-/// Noise on the recorded ground truth (HOMESIM.md §2).
+/// Noise on the recorded ground truth (`docs/homes.md` §7).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GroundTruthNoise {

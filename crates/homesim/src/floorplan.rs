@@ -1,4 +1,4 @@
-//! A picture of a home's floor plan with run trajectories (HOMESIM.md §4).
+//! A picture of a home's floor plan with run trajectories.
 
 use dataset::WorldPose;
 use image::{Rgb, RgbImage};

@@ -1,4 +1,4 @@
-//! Furniture and clutter (HOMESIM.md §1): each piece is built from several
+//! Furniture and clutter (`docs/homes.md` §2): each piece is built from several
 //! boxes (a table's top and legs, a sofa's seat, back, arms and cushions, a
 //! bookshelf's boards), carries its own textures, and has small objects
 //! standing on it (books, boxes, bottles, vases, framed photos, lamps,

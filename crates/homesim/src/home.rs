@@ -1,5 +1,5 @@
 //! Seeded homes: floor plan, doors, windows, furniture, posters and the
-//! materials of every surface (HOMESIM.md §1).
+//! materials of every surface (`docs/homes.md` §1–§3).
 //!
 //! Layout: a hallway runs along the home's long side; the other rooms line
 //! it on one or both sides, each with a door to the hallway, some with a door

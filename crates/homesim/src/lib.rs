@@ -1,7 +1,7 @@
 //! Synthetic homes for view-based mapping: seeded floor plans with open
 //! doors and furniture, procedural and photographic textures, robot runs
 //! along smooth collision-free tours, people, moved objects and lighting
-//! changes, and a fast deterministic panoramic renderer (HOMESIM.md §1–§4).
+//! changes, and a fast deterministic panoramic renderer (`docs/homes.md`).
 //!
 //! The chapter's real recordings (Almere, Spaan, Biron; chapter §4.4.2 and
 //! its Appendix A: 5147 images in three homes, the training set Almere 1 in
@@ -9,7 +9,7 @@
 //! conditions", §4.4.3) are not public; this crate stands in for them. No
 //! equation of the chapter is implemented here. It does no file I/O: the
 //! caller writes the dataset folder and caches it by
-//! [`HomesimConfig::stable_hash`]. `examples/preview.rs` writes sample
+//! [`HomesimConfig::stable_hash`] and [`GENERATOR_VERSION`]. `examples/preview.rs` writes sample
 //! panoramas and floor plans to a folder for looking at them.
 //!
 //! * Input: a [`HomesimConfig`] (its `Default` is the chapter's scale: three
@@ -30,17 +30,23 @@
 //!
 //! Generation, in order: per home (seed, home index) a hallway along the long
 //! side with the other rooms on both sides, doors to the hallway and some
-//! between neighbours, windows, posters and furniture; per run (seed, run
-//! index) some movable furniture moved, tours (depth-first through the doors,
-//! repeated until the run is long enough), people's walks, the lighting.
-//! Every random stream is derived from the config seed and the item's
-//! indices, so nothing depends on order of evaluation or thread count.
+//! between neighbours, the fittings (door frames and leaves, skirting,
+//! switches, sockets: `trim.rs`), windows with sills, curtains and
+//! radiators, pictures, ceiling lamps, furniture built from parts with the
+//! clutter on it (`furnish.rs`); per run (seed, run index) some movable
+//! furniture moved, tours (depth-first through the doors, repeated until the
+//! run is long enough), people's walks, the lighting. Every random stream is
+//! derived from the config seed and the item's indices, so nothing depends
+//! on order of evaluation or thread count. No texture seed or photo crop
+//! appears in two homes unless `shared_fraction` asks for it.
+//! `docs/homes.md` describes the homes, the light and the realism checks.
 //!
 //! Departures from the text, all documented next to the code: the tour
 //! "spline" is a constrained smoothing of the A* grid path through the
 //! waypoints (it keeps the clearance), with stops and turns on the spot at
 //! sharp waypoints; people are boxes and step through the robot rather than
-//! enclosing the camera; paintings and windows are thin boxes on walls.
+//! enclosing the camera; everything is an axis-aligned box (pictures and
+//! windows are thin boxes on walls, a chair is seven boxes).
 //!
 //! ```
 //! use homesim::{HomesimConfig, Scenario};

@@ -1,6 +1,6 @@
 //! Collision-free paths: a clearance grid over the floor plan, A* between
 //! waypoints, constrained smoothing, and a timeline along the path with slow
-//! stretches, stops and turns on the spot (HOMESIM.md §2).
+//! stretches, stops and turns on the spot (`docs/homes.md` §7).
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;

@@ -1,4 +1,4 @@
-//! The panoramic renderer: a column-wise ray caster (HOMESIM.md §3).
+//! The panoramic renderer: a column-wise ray caster (`docs/homes.md` §4).
 //!
 //! Every surface is either vertical (box sides) or horizontal (floor,
 //! ceiling, box tops and bottoms). So one horizontal ray per sub-column finds

@@ -1,5 +1,5 @@
 //! A scenario: the generated homes and runs with everything needed to
-//! render any image of any run (HOMESIM.md §1–§2).
+//! render any image of any run (`docs/homes.md` §1–§3, §7).
 
 use dataset::{Equirectangular, RunRole, WorldPose, wrap_angle};
 use image::GrayImage;

@@ -1,4 +1,4 @@
-//! Procedural and photographic textures with mip-maps (HOMESIM.md §1).
+//! Procedural and photographic textures with mip-maps (`docs/homes.md` §3).
 //!
 //! Values are linear albedo in [0, 1]. Every procedural texture is a pure
 //! function of its [`TextureSpec`] and the texture size, and tiles seamlessly
@@ -95,7 +95,7 @@ fn photos() -> Result<&'static [Photo], HomesimError> {
 pub(crate) const PHOTO_COUNT: usize = PHOTOS.len();
 
 /// A crop of an embedded photo with a turn and a tone change: the
-/// "effectively unlimited" photographic pool of HOMESIM's realism issue.
+/// photographic pool that never runs out (`docs/homes.md` §3).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct PhotoCrop {
     /// Index into the embedded photos.

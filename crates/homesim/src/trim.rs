@@ -1,5 +1,5 @@
 //! The fittings every real home has around its doors and along its walls
-//! (HOMESIM.md §1): door frames, open door leaves in the home's own door
+//! (`docs/homes.md` §2): door frames, open door leaves in the home's own door
 //! style, skirting boards, light switches and sockets. Their shapes are
 //! generic, as in real homes; their materials (door style, trim paint) are
 //! the home's own.

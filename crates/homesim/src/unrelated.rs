@@ -4,7 +4,7 @@
 //! room geometry, through the same camera (blur, gamma, sensor noise). The
 //! report matches them with evaluation images to show what matches and
 //! RANSAC inliers between truly unrelated images look like, next to the
-//! cross-home pairs (HOMESIM.md's realism check).
+//! cross-home pairs (`docs/homes.md` §6).
 
 use image::GrayImage;
 use rand::{RngExt, SeedableRng};
