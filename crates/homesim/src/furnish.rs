@@ -95,6 +95,17 @@ impl Frame {
     }
 }
 
+impl FurnitureKind {
+    /// Pieces a room has at most one of.
+    fn one_per_room(self) -> bool {
+        use FurnitureKind::*;
+        matches!(
+            self,
+            Bed | Bathtub | Counter | TvCabinet | Rug | Sofa | Closet | CoatRack
+        )
+    }
+}
+
 /// One entry of a room's furniture list.
 struct Item {
     kind: FurnitureKind,
@@ -210,11 +221,21 @@ pub(crate) fn furnish(ctx: &mut Ctx, home: &mut Home) -> Result<(), HomesimError
             continue;
         }
         let plain = plain_room(spec, kind);
-        for item in items(kind) {
-            if !ctx
-                .rng
-                .random_bool((item.probability * (0.3 + 0.7 * spec.clutter)).min(1.0))
-            {
+        // Larger rooms hold more: one more pass over the list per 15 m²
+        // (at half the odds, without the pieces a room has only one of).
+        let area = home.rooms[room].rect.width_m() * home.rooms[room].rect.depth_m();
+        let passes = 1 + ((area / 15.0) as usize).min(2);
+        let list: Vec<(Item, f64)> = (0..passes)
+            .flat_map(|pass| {
+                items(kind)
+                    .into_iter()
+                    .filter(move |item| pass == 0 || !item.kind.one_per_room())
+                    .map(move |item| (item, if pass == 0 { 1.0 } else { 0.5 }))
+            })
+            .collect();
+        for (item, odds) in list {
+            let p = item.probability * odds * (0.3 + 0.7 * spec.clutter);
+            if !ctx.rng.random_bool(p.min(1.0)) {
                 continue;
             }
             let seed = ctx.seed(Family::Furniture);

@@ -79,7 +79,7 @@ mod unrelated;
 /// unchanged config, so that caches keyed on it (the main job's rendered
 /// dataset) are rebuilt; `tests/fingerprint.rs` fails until the version and
 /// the stored fingerprint of a tiny fixture agree with the code.
-pub const GENERATOR_VERSION: u32 = 3;
+pub const GENERATOR_VERSION: u32 = 4;
 
 pub use config::{CameraConfig, GroundTruthNoise, HomeSpec, HomesimConfig, RenderConfig, RunSpec};
 pub use floorplan::{FLOOR_PLAN_PX_PER_M, draw_floor_plan};

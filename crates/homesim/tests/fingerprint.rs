@@ -12,8 +12,8 @@ use homesim::{GENERATOR_VERSION, HomesimConfig, Scenario};
 /// (generator version, blake3 of the fixture's output). After a deliberate
 /// change: bump the version, run this test, and store the hash it prints.
 const FINGERPRINT: (u32, &str) = (
-    3,
-    "254363e53a6e248cc85cbf36b1b30287c31a26db11927685eb773b487bea642f",
+    4,
+    "3632a27d587d37a317f335ec588fdc3cc31643230d7867178cb4e78c64ef0f4b",
 );
 
 #[test]
