@@ -398,7 +398,20 @@ struct Build<'c, 'a> {
     clutter: f64,
 }
 
-impl Build<'_, '_> {
+impl<'c, 'a> Build<'c, 'a> {
+    /// A builder for one of a room's fittings (wall shelves, the ceiling
+    /// lamp): a seed of its own, rich materials.
+    fn fixture(ctx: &'c mut Ctx<'a>, salt: u64) -> Self {
+        let seed = mix(&[ctx.seed(Family::Furniture), salt]);
+        Self {
+            ctx,
+            rng: Pcg64Mcg::seed_from_u64(seed),
+            seed,
+            plain: false,
+            clutter: 1.0,
+        }
+    }
+
     /// A fresh seed for another texture of this piece.
     fn next_seed(&mut self) -> u64 {
         mix(&[self.seed, self.rng.random::<u64>()])
@@ -969,15 +982,8 @@ fn wall_shelves(ctx: &mut Ctx, home: &mut Home, room: usize) -> Result<(), Homes
         if clash {
             continue;
         }
-        let seed = mix(&[ctx.seed(Family::Furniture), 0x5e1f]);
-        let z = ctx.rng.random_range(1.25..1.75);
-        let mut build = Build {
-            ctx,
-            rng: Pcg64Mcg::seed_from_u64(seed),
-            seed,
-            plain: false,
-            clutter: 1.0,
-        };
+        let mut build = Build::fixture(ctx, 0x5e1f);
+        let z = build.ctx.rng.random_range(1.25..1.75);
         let board = build.wood();
         let mut parts = vec![Block::uniform(rect, z - 0.025, z, board)];
         let n = build.rng.random_range(2..5);
@@ -998,14 +1004,7 @@ pub(crate) fn ceiling_lamps(ctx: &mut Ctx, home: &mut Home) {
             cx + ctx.rng.random_range(-0.2..0.2) * interior.width_m(),
             cy + ctx.rng.random_range(-0.2..0.2) * interior.depth_m(),
         );
-        let seed = mix(&[ctx.seed(Family::Furniture), 0x1a3b]);
-        let mut build = Build {
-            ctx,
-            rng: Pcg64Mcg::seed_from_u64(seed),
-            seed,
-            plain: false,
-            clutter: 1.0,
-        };
+        let mut build = Build::fixture(ctx, 0x1a3b);
         let shade = build.shade();
         let s = build.rng.random_range(0.15..0.3);
         let z = if build.rng.random_bool(0.6) {
