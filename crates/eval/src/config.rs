@@ -450,6 +450,35 @@ mod tests {
     const MINIMAL: &str = "name = \"t\"\n[dataset]\nsource = \"synthetic\"\npreset = \"tiny\"\n";
 
     #[test]
+    fn every_shipped_configuration_loads() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let mut names = Vec::new();
+        for entry in std::fs::read_dir(&dir).expect("configs/") {
+            let path = entry.expect("entry").path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let loaded = load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                names.push(loaded.config.name);
+            }
+        }
+        names.sort();
+        assert!(names.contains(&"homes".to_string()), "{names:?}");
+        assert!(names.contains(&"homes-seeds".to_string()), "{names:?}");
+    }
+
+    #[test]
+    fn sweeps_are_checked() {
+        let sweep = |seeds: &str| format!("{MINIMAL}[sweep]\ngenerator_seeds = {seeds}\n");
+        assert!(load_text(&sweep("[1, 2]")).is_ok());
+        for (seeds, field) in [("[1]", "2 to 50"), ("[1, 1]", "listed twice")] {
+            let error = load_text(&sweep(seeds)).expect_err("refused");
+            assert!(format!("{error:#}").contains(field), "{error:#}");
+        }
+        let folder = "name = \"t\"\n[dataset]\nsource = \"folder\"\npath = \"x\"\n[sweep]\ngenerator_seeds = [1, 2]\n";
+        let error = load_text(folder).expect_err("refused");
+        assert!(format!("{error:#}").contains("synthetic"), "{error:#}");
+    }
+
+    #[test]
     fn minimal_config_takes_the_defaults() {
         let loaded = load_text(MINIMAL).expect("valid");
         assert_eq!(loaded.config.measures.len(), 7);
