@@ -161,6 +161,58 @@ impl Figure for RocFigure<'_> {
     }
 }
 
+/// Curves with markers over `[0, x_max] × [0, y_max]`, with axis labels.
+pub struct LineFigure<'a> {
+    /// The caption.
+    pub title: &'a str,
+    /// The x axis' label.
+    pub x_desc: &'a str,
+    /// The y axis' label.
+    pub y_desc: &'a str,
+    /// The curves, one colour each.
+    pub curves: &'a [Curve],
+    /// Right end of the x axis.
+    pub x_max: f64,
+    /// Top of the y axis.
+    pub y_max: f64,
+}
+
+impl Figure for LineFigure<'_> {
+    fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<()> {
+        let mut chart = ChartBuilder::on(area)
+            .caption(self.title, (FAMILY, 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(56)
+            .build_cartesian_2d(0.0..self.x_max, 0.0..self.y_max)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(self.x_desc)
+            .y_desc(self.y_desc)
+            .label_style((FAMILY, 13))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(err)?;
+        for (k, curve) in self.curves.iter().enumerate() {
+            let colour = series_colour(k);
+            let points = clip_polyline(&curve.points, self.x_max, self.y_max);
+            chart
+                .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))
+                .map_err(err)?
+                .label(curve.label.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 18, y)], colour.stroke_width(2))
+                });
+            chart
+                .draw_series(points.iter().map(|&p| Circle::new(p, 3, colour.filled())))
+                .map_err(err)?;
+        }
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        Ok(())
+    }
+}
+
 /// Cuts a polyline at the box `[0, x_max] × [0, y_max]`, interpolating the
 /// point where it leaves, so zoomed curves end at the border.
 fn clip_polyline(points: &[(f64, f64)], x_max: f64, y_max: f64) -> Vec<(f64, f64)> {

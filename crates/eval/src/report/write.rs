@@ -373,6 +373,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
         });
     }
     write_feature_histogram(out, dataset, inputs.features, inputs.homes, &mut page)?;
+    write_realism_figure(out, inputs.realism, &mut page)?;
     super::pictures::write_dataset_pictures(
         out,
         inputs.prepared,
@@ -573,6 +574,83 @@ fn write_feature_histogram(
     )?;
     page.push(PageFigure {
         stem: "features_per_image".into(),
+        has_svg: true,
+        caption: title.into(),
+    });
+    Ok(())
+}
+
+/// Mean matches and RANSAC inliers of same-home pairs against the distance
+/// between the poses (bin centres; the open last bin drawn at 1.25 × its
+/// lower edge), in the same room and through walls, with the unrelated
+/// control's median matches as a flat line where there is one.
+fn write_realism_figure(
+    out: &Path,
+    realism: &crate::stages::realism::Realism,
+    page: &mut Vec<PageFigure>,
+) -> Result<()> {
+    let centre = |b: &crate::stages::realism::DistanceBin| match b.to_m {
+        Some(to) => 0.5 * (b.from_m + to),
+        None => 1.25 * b.from_m,
+    };
+    let group = |same: Option<bool>| match same {
+        Some(true) => ", same room",
+        Some(false) => ", different rooms",
+        None => "",
+    };
+    let mut curves = Vec::new();
+    for same in [Some(true), Some(false), None] {
+        let bins: Vec<_> = realism
+            .by_distance
+            .iter()
+            .filter(|b| b.same_room == same && b.pairs > 0)
+            .collect();
+        if bins.is_empty() {
+            continue;
+        }
+        curves.push(figures::Curve {
+            label: format!("matches{}", group(same)),
+            points: bins.iter().map(|b| (centre(b), b.mean_matches)).collect(),
+        });
+        curves.push(figures::Curve {
+            label: format!("RANSAC inliers{}", group(same)),
+            points: bins.iter().map(|b| (centre(b), b.mean_inliers)).collect(),
+        });
+    }
+    let x_max = curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.0))
+        .fold(1.0, f64::max)
+        * 1.05;
+    if let Some(u) = &realism.unrelated {
+        curves.push(figures::Curve {
+            label: "median matches, unrelated pairs".into(),
+            points: vec![
+                (0.0, u.matches.median as f64),
+                (x_max, u.matches.median as f64),
+            ],
+        });
+    }
+    let y_max = curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.1))
+        .fold(1.0, f64::max)
+        * 1.1;
+    let title = "Same-home pairs: matches and inliers by distance";
+    figures::save(
+        &out.join("realism_by_distance"),
+        (760, 480),
+        &figures::LineFigure {
+            title,
+            x_desc: "distance between the two poses (m)",
+            y_desc: "mean per pair",
+            curves: &curves,
+            x_max,
+            y_max,
+        },
+    )?;
+    page.push(PageFigure {
+        stem: "realism_by_distance".into(),
         has_svg: true,
         caption: title.into(),
     });
