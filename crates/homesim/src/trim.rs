@@ -6,7 +6,7 @@
 
 use rand::RngExt;
 
-use crate::home::{Ctx, DOOR_HEIGHT_M, DOOR_WIDTH_M, Family, Home, SIDES, Side, touches, unit};
+use crate::home::{Ctx, DOOR_HEIGHT_M, DOOR_WIDTH_M, Family, Home, SIDES, touches, unit};
 use crate::scene::{Block, Rect};
 use crate::texture::TextureSpec;
 
@@ -164,8 +164,7 @@ fn skirting_and_sockets(
                 }
             });
             if free {
-                let socket: Side = side;
-                let rect = socket.place(&interior, a, 0.16, 0.012, 0.0);
+                let rect = side.place(&interior, a, 0.16, 0.012, 0.0);
                 home.fixed.push(Block::uniform(rect, 0.25, 0.33, plate));
             }
         }

@@ -101,6 +101,40 @@ fn draw_legend<'a, DB: DrawingBackend + 'a>(
         .map_err(err)
 }
 
+/// A chart over `[0, x_max] × [0, y_max]` with the caption, axis labels
+/// and light grid every line figure uses.
+fn axes<'a, DB: DrawingBackend + 'a>(
+    area: &'a DrawingArea<DB, Shift>,
+    title: &str,
+    x_desc: &str,
+    y_desc: &str,
+    x_max: f64,
+    y_max: f64,
+) -> Result<
+    ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FAMILY, 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(56)
+        .build_cartesian_2d(0.0..x_max, 0.0..y_max)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .label_style((FAMILY, 13))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(err)?;
+    Ok(chart)
+}
+
 /// A named curve of (x, y) points.
 pub struct Curve {
     /// The legend entry.
@@ -130,21 +164,7 @@ impl Figure for RocFigure<'_> {
             x_max,
             y_max,
         } = *self;
-        let mut chart = ChartBuilder::on(area)
-            .caption(title, (FAMILY, 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(56)
-            .build_cartesian_2d(0.0..x_max, 0.0..y_max)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("false-alarm rate")
-            .y_desc("recall")
-            .label_style((FAMILY, 13))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(err)?;
+        let mut chart = axes(area, title, "false-alarm rate", "recall", x_max, y_max)?;
         for (k, curve) in curves.iter().enumerate() {
             let colour = series_colour(k);
             let clipped = clip_polyline(&curve.points, x_max, y_max);
@@ -179,21 +199,14 @@ pub struct LineFigure<'a> {
 
 impl Figure for LineFigure<'_> {
     fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<()> {
-        let mut chart = ChartBuilder::on(area)
-            .caption(self.title, (FAMILY, 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(56)
-            .build_cartesian_2d(0.0..self.x_max, 0.0..self.y_max)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc(self.x_desc)
-            .y_desc(self.y_desc)
-            .label_style((FAMILY, 13))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(err)?;
+        let mut chart = axes(
+            area,
+            self.title,
+            self.x_desc,
+            self.y_desc,
+            self.x_max,
+            self.y_max,
+        )?;
         for (k, curve) in self.curves.iter().enumerate() {
             let colour = series_colour(k);
             let points = clip_polyline(&curve.points, self.x_max, self.y_max);
