@@ -99,6 +99,7 @@ fn ci_config_end_to_end() {
     ] {
         assert!(first.report_dir.join(file).is_file(), "{file} is written");
     }
+    check_realism(&serde_json::from_str(&reference).expect("summary parses"));
 
     // A second run recomputes nothing and reproduces summary.json byte for byte.
     let second = run_in_pool(2, cache.path(), &reports.path().join("second"));
@@ -191,6 +192,49 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
         }
     }
     out
+}
+
+/// The realism section agrees with the rest of the summary: its per-home
+/// feature means with the per-run ones (one evaluation run per home in the
+/// ci set), and its pair counts add up to the evaluated pairs.
+fn check_realism(summary: &Value) {
+    let realism = &summary["realism"];
+    for home in realism["features_per_image"].as_array().expect("homes") {
+        let run = summary["dataset"]["runs"]
+            .as_array()
+            .expect("runs")
+            .iter()
+            .find(|r| r["home"] == home["home"] && r["role"] == "evaluation")
+            .expect("an evaluation run per home");
+        let (a, b) = (
+            home["mean"].as_f64().expect("mean"),
+            run["mean_features"].as_f64().expect("mean"),
+        );
+        assert!((a - b).abs() < 1e-9, "{}: {a} vs {b}", home["home"]);
+        assert_eq!(home["images"], run["images"]);
+    }
+    let same_home: u64 = realism["by_distance"]
+        .as_array()
+        .expect("bins")
+        .iter()
+        .map(|b| b["pairs"].as_u64().expect("pairs"))
+        .sum();
+    let cross = realism["cross_home"]["pairs"].as_u64().expect("pairs");
+    assert_eq!(
+        same_home + cross,
+        summary["dataset"]["evaluation_pairs"]
+            .as_u64()
+            .expect("pairs")
+    );
+    assert_eq!(
+        same_home,
+        summary["measures"][0]["metrics"]["positives"]
+            .as_u64()
+            .expect("positives")
+    );
+    // The unrelated control ran (synthetic homes) on mosaics with features.
+    assert!(realism["unrelated"]["pairs"].as_u64().expect("pairs") > 0);
+    assert!(realism["unrelated_mean_features"].as_f64().expect("mean") > 10.0);
 }
 
 /// Compares the onsets and cross-home counts with the committed baseline.
