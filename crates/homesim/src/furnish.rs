@@ -1063,3 +1063,62 @@ fn ensure_reachable(ctx: &mut Ctx, home: &mut Home) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::HomesimConfig;
+    use crate::scenario::Scenario;
+
+    #[test]
+    fn every_part_lies_on_its_piece_and_inside_its_room() {
+        let mut config = HomesimConfig::default();
+        for run in &mut config.runs {
+            run.images = Some(2);
+        }
+        let scenario = Scenario::generate(&config).expect("the chapter's homes generate");
+        let mut parts = 0;
+        for home in scenario.homes() {
+            for f in &home.furniture {
+                let interior = home.interior(f.room);
+                assert!(!f.parts.is_empty(), "{:?} has no parts", f.kind);
+                for p in &f.parts {
+                    parts += 1;
+                    // Duvets and worktops overhang by 2 cm at most.
+                    assert!(
+                        f.rect.grown(0.021).encloses(&p.rect),
+                        "{:?}: part {:?} outside {:?}",
+                        f.kind,
+                        p.rect,
+                        f.rect
+                    );
+                    assert!(
+                        interior.grown(0.021).encloses(&p.rect),
+                        "{:?} leaves its room",
+                        f.kind
+                    );
+                    assert!(
+                        p.z0_m < p.z1_m && p.z0_m >= 0.0,
+                        "{:?}: {} .. {}",
+                        f.kind,
+                        p.z0_m,
+                        p.z1_m
+                    );
+                    assert!(
+                        p.z1_m <= crate::WALL_HEIGHT_M + 1e-9,
+                        "{:?} goes through the ceiling",
+                        f.kind
+                    );
+                }
+                // What stands on a piece starts at or above the floor and
+                // its lowest part is on the floor (or hangs, for wall cupboards).
+                let lowest = f.parts.iter().map(|p| p.z0_m).fold(f64::INFINITY, f64::min);
+                assert!(
+                    (lowest - f.z0_m).abs() < 0.11,
+                    "{:?} floats: {lowest}",
+                    f.kind
+                );
+            }
+        }
+        assert!(parts > 300, "{parts} parts in the chapter's homes");
+    }
+}
