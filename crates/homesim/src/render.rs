@@ -632,3 +632,58 @@ impl<'a> Ctx<'a> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Rect;
+
+    /// A ray along +x from a camera 1 m high at the origin, looking down
+    /// with slope `tan_e`, over a table (x 2–3 m, top at 0.75 m) with a book
+    /// on it (x 2.4–2.6 m, 0.75–0.95 m).
+    fn first_of(tan_e: f64) -> (Surface, Vec<Hit>) {
+        let m = MatId(0);
+        let blocks = [
+            Block::uniform(Rect::new(2.0, -0.5, 3.0, 0.5), 0.0, 0.75, m),
+            Block::uniform(Rect::new(2.4, -0.1, 2.6, 0.1), 0.75, 0.95, m),
+        ];
+        let mut hits = Vec::new();
+        cast(&blocks, 0.0, 0.0, 1.0, 0.0, 2.6, &mut hits);
+        let row = Row {
+            tan_e,
+            sec_sq_e: 1.0 + tan_e * tan_e,
+            t_plane: 1.0 / -tan_e,
+            plane_foot_m: 0.0,
+            top_foot_per_m: 0.0,
+        };
+        (first_surface(&blocks, &hits, &row, 1.0), hits)
+    }
+
+    /// The ray's height is `1 + tan_e · x`; each case below is worked out
+    /// from it by hand.
+    #[test]
+    fn a_book_on_a_table_hides_the_table_top_behind_it() {
+        let side = |tan_e: f64| match first_of(tan_e) {
+            (Surface::Side { hit }, hits) => Some(hits[hit].block),
+            _ => None,
+        };
+        let top = |tan_e: f64| match first_of(tan_e) {
+            (Surface::Top { block, .. }, _) => Some(block),
+            _ => None,
+        };
+        // −0.1: over the table's edge (0.80 m at x = 2), into the book's side
+        // at x = 2.4 (0.76 m), before the table top (reached at x = 2.5).
+        assert_eq!(side(-0.1), Some(1));
+        // −0.11: over the edge (0.78 m), onto the table top at x = 2.27,
+        // in front of the book.
+        assert_eq!(top(-0.11), Some(0));
+        // −0.2: the table's side at x = 2 (0.6 m).
+        assert_eq!(side(-0.2), Some(0));
+        // −0.02: over the book's side (0.952 m at x = 2.4), onto its top at
+        // x = 2.5.
+        assert_eq!(top(-0.02), Some(1));
+        // −0.01: over everything; the table top's height is reached only at
+        // x = 25, past the table: the floor.
+        assert!(matches!(first_of(-0.01).0, Surface::Floor));
+    }
+}
