@@ -290,14 +290,7 @@ pub(crate) fn furnish(ctx: &mut Ctx, home: &mut Home) -> Result<(), HomesimError
                     plain,
                     clutter: spec.clutter,
                 };
-                let fronts = build.fronts(0.5, 0.9);
-                let paint = build.ctx.paint(0.5, 0.9);
-                let m = Mats {
-                    front: fronts,
-                    rest: paint,
-                    top: paint,
-                };
-                let part = back.part([0.0, back.width()], [0.0, back.depth()], [1.45, 2.15], m);
+                let parts = build.piece(FurnitureKind::WallCupboard, &back, 2.15)?;
                 home.furniture.push(Furniture {
                     kind: FurnitureKind::WallCupboard,
                     room,
@@ -305,7 +298,7 @@ pub(crate) fn furnish(ctx: &mut Ctx, home: &mut Home) -> Result<(), HomesimError
                     z0_m: 1.45,
                     z1_m: 2.15,
                     movable: false,
-                    parts: vec![part],
+                    parts,
                 });
             }
         }
@@ -804,8 +797,15 @@ impl<'c, 'a> Build<'c, 'a> {
                 }
             }
             WallCupboard => {
-                let fronts = self.fronts(0.4, 0.9);
-                parts.push(f.part([0.0, w], [0.0, d], [1.45, 2.15], Mats::all(fronts)));
+                // Hung above a counter, its bottom at 1.45 m, its top at `h`.
+                let fronts = self.fronts(0.5, 0.9);
+                let paint = self.ctx.paint(0.5, 0.9);
+                let m = Mats {
+                    front: fronts,
+                    rest: paint,
+                    top: paint,
+                };
+                parts.push(f.part([0.0, w], [0.0, d], [1.45, h], m));
             }
         }
         Ok(parts)

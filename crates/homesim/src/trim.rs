@@ -7,7 +7,7 @@
 use rand::RngExt;
 
 use crate::home::{Ctx, DOOR_HEIGHT_M, DOOR_WIDTH_M, Family, Home, SIDES, touches, unit};
-use crate::scene::{Block, Rect};
+use crate::scene::{Block, MatId, Rect};
 use crate::texture::TextureSpec;
 
 /// Width of a door frame's moulding, metres.
@@ -125,13 +125,7 @@ pub(crate) fn fit_out(ctx: &mut Ctx, home: &mut Home) {
 
 /// Skirting boards along the room's walls, broken at the doors, and a few
 /// sockets just above them.
-fn skirting_and_sockets(
-    ctx: &mut Ctx,
-    home: &mut Home,
-    room: usize,
-    trim: crate::scene::MatId,
-    plate: crate::scene::MatId,
-) {
+fn skirting_and_sockets(ctx: &mut Ctx, home: &mut Home, room: usize, trim: MatId, plate: MatId) {
     let interior = home.interior(room);
     let r = home.rooms[room].rect;
     let height = ctx.rng.random_range(0.06..0.12);
