@@ -135,6 +135,36 @@ fn axes<'a, DB: DrawingBackend + 'a>(
     Ok(chart)
 }
 
+/// Draws each curve, clipped to `[0, x_max] × [0, y_max]`, in its series
+/// colour with a legend entry, and a dot at each point if `markers`.
+fn draw_curves<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    curves: &[Curve],
+    x_max: f64,
+    y_max: f64,
+    markers: bool,
+) -> Result<()> {
+    for (k, curve) in curves.iter().enumerate() {
+        let colour = series_colour(k);
+        let points = clip_polyline(&curve.points, x_max, y_max);
+        chart
+            .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))
+            .map_err(err)?
+            .label(curve.label.as_str())
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], colour.stroke_width(2)));
+        if markers {
+            chart
+                .draw_series(points.iter().map(|&p| Circle::new(p, 3, colour.filled())))
+                .map_err(err)?;
+        }
+    }
+    Ok(())
+}
+
 /// A named curve of (x, y) points.
 pub struct Curve {
     /// The legend entry.
@@ -165,17 +195,7 @@ impl Figure for RocFigure<'_> {
             y_max,
         } = *self;
         let mut chart = axes(area, title, "false-alarm rate", "recall", x_max, y_max)?;
-        for (k, curve) in curves.iter().enumerate() {
-            let colour = series_colour(k);
-            let clipped = clip_polyline(&curve.points, x_max, y_max);
-            chart
-                .draw_series(LineSeries::new(clipped, colour.stroke_width(2)))
-                .map_err(err)?
-                .label(curve.label.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 18, y)], colour.stroke_width(2))
-                });
-        }
+        draw_curves(&mut chart, curves, x_max, y_max, false)?;
         draw_legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     }
@@ -207,20 +227,7 @@ impl Figure for LineFigure<'_> {
             self.x_max,
             self.y_max,
         )?;
-        for (k, curve) in self.curves.iter().enumerate() {
-            let colour = series_colour(k);
-            let points = clip_polyline(&curve.points, self.x_max, self.y_max);
-            chart
-                .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))
-                .map_err(err)?
-                .label(curve.label.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 18, y)], colour.stroke_width(2))
-                });
-            chart
-                .draw_series(points.iter().map(|&p| Circle::new(p, 3, colour.filled())))
-                .map_err(err)?;
-        }
+        draw_curves(&mut chart, self.curves, self.x_max, self.y_max, true)?;
         draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         Ok(())
     }
