@@ -187,22 +187,29 @@ impl LutBinning {
         &self,
         correspondences: &[BinnedCorrespondence],
     ) -> Result<(), LutError> {
-        let n = self.n_bins;
-        match correspondences
-            .iter()
-            .position(|c| c.a_i >= n || c.a_j >= n || c.z >= n)
-        {
-            None => Ok(()),
-            Some(index) => {
-                let c = correspondences[index];
-                Err(LutError::BinOutOfRange {
-                    index,
-                    a_i: c.a_i,
-                    a_j: c.a_j,
-                    z: c.z,
-                    n_bins: n,
-                })
-            }
+        check_bins_below(self.n_bins, correspondences)
+    }
+}
+
+/// Checks that every correspondence's bins are below `n`.
+pub(crate) fn check_bins_below(
+    n: u16,
+    correspondences: &[BinnedCorrespondence],
+) -> Result<(), LutError> {
+    match correspondences
+        .iter()
+        .position(|c| c.a_i >= n || c.a_j >= n || c.z >= n)
+    {
+        None => Ok(()),
+        Some(index) => {
+            let c = correspondences[index];
+            Err(LutError::BinOutOfRange {
+                index,
+                a_i: c.a_i,
+                a_j: c.a_j,
+                z: c.z,
+                n_bins: n,
+            })
         }
     }
 }

@@ -49,6 +49,14 @@ pub enum LutError {
         /// The most a vote takes.
         max: usize,
     },
+    /// A model cannot be fitted from the samples it was given.
+    #[error("cannot fit the model: {count} {what}")]
+    TooFewSamples {
+        /// What is missing, in words.
+        what: &'static str,
+        /// How many there were.
+        count: u64,
+    },
     /// Two trainers with different configurations cannot be merged.
     #[error("cannot merge trainers: {field} is {this} here but {other} in the other trainer")]
     MergeMismatch {

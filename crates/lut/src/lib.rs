@@ -73,9 +73,11 @@
 mod binning;
 mod config;
 mod error;
+mod same_place;
 mod table;
 mod train;
 mod vote;
+mod window;
 
 #[cfg(test)]
 mod synthetic;
@@ -85,6 +87,11 @@ mod tests;
 pub use binning::{BinnedCorrespondence, KeypointBin, LutBinning, PoseBin};
 pub use config::{LutConfig, MAX_BINS, ZDefinition};
 pub use error::LutError;
+pub use same_place::{
+    BetaBinomial, ChanceTrainer, MatchCountSamples, SamePlaceModel, SamePlaceScore,
+    SamePlaceTrainer,
+};
 pub use table::{FORMAT_VERSION, LutHeader, LutTable, MAGIC, TrainingSetHash};
 pub use train::LutTrainer;
 pub use vote::{LutRotationScore, LutScore, LutScratch, MAX_CORRESPONDENCES};
+pub use window::LutWindowScore;

@@ -773,6 +773,32 @@ fn similarity_is_bounded_and_log_odds_orders_as_similarity() {
     }
 }
 
+/// `log_evidence` written from its definition on the f64 grid of
+/// `log_likelihood`: `ln((1/N²) Σ_b exp(logL_b))`, and for no
+/// correspondences 0 (every pose has likelihood 1).
+#[test]
+fn log_evidence_matches_its_definition() {
+    let mut rng = Pcg64::seed_from_u64(37);
+    for n_bins in [16u16, 128] {
+        let table = random_table(n_bins, 5);
+        let empty = table.score(&[]).expect("valid");
+        assert!(empty.log_evidence.abs() < 1e-9, "{empty:?}");
+        for count in [1usize, 4, 40, 400] {
+            let c = random_correspondences(&mut rng, n_bins, count);
+            let grid = table.log_likelihood(&c).expect("valid bins");
+            let max = grid.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let expected = max + grid.iter().map(|v| (v - max).exp()).sum::<f64>().ln()
+                - 2.0 * f64::from(n_bins).ln();
+            let got = table.score(&c).expect("valid").log_evidence;
+            // The kernels sum the other poses' terms with f32 exponentials.
+            assert!(
+                (got - expected).abs() < 1e-6 * (1.0 + expected.abs()),
+                "N = {n_bins}, n = {count}: {got} vs {expected}"
+            );
+        }
+    }
+}
+
 /// The rotation posterior from the f64 grid of `log_likelihood`, written
 /// straight from its definition: per Θ, ln Σ_Φ exp(logL); then the share.
 fn rotation_reference(table: &LutTable, c: &[BinnedCorrespondence]) -> (usize, f64, f64) {

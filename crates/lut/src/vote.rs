@@ -100,6 +100,12 @@ pub struct LutScore {
     /// (`S_L = 1 / (1 + exp(−λ))`), so it orders pairs exactly as `S_L` does
     /// and does not saturate.
     pub log_odds: f64,
+    /// Not in the chapter: the log marginal likelihood of the
+    /// correspondences over all poses under the uniform prior,
+    /// `ln((1/N²) Σ_b exp(logL_b))` nats — Eq. 4.5's denominator over N².
+    /// Unlike `S_L` it is comparable across pairs: the evidence for "some
+    /// pose" that the same-place probability weighs against chance.
+    pub log_evidence: f64,
 }
 
 /// A reusable vote buffer: with it, scoring a pair allocates nothing once
@@ -273,7 +279,7 @@ impl Kernel {
         corr: &[BinnedCorrespondence],
         scratch: &mut LutScratch,
         scale: f64,
-    ) -> (usize, f64, f64) {
+    ) -> Vec<f64> {
         match self {
             Kernel::Portable => {
                 vote_portable(slabs, corr, scratch);
@@ -299,7 +305,7 @@ fn rotation_avx2(
     corr: &[BinnedCorrespondence],
     scratch: &mut LutScratch,
     scale: f64,
-) -> (usize, f64, f64) {
+) -> Vec<f64> {
     vote_generic(slabs, corr, scratch);
     summarise_rotation(slabs.n, &scratch.levels, scale)
 }
@@ -490,12 +496,12 @@ pub struct LutRotationScore {
 }
 
 /// Per-Θ log-marginals `m_Θ = ln Σ_Φ exp(logL[Φ, Θ])` of a level grid
-/// (nats), each shifted by its own column maximum so that none underflows;
-/// then the best Θ (the first maximum) and its posterior share.
+/// (nats, up to a constant shared by every Θ), each column shifted by its
+/// own maximum so that none underflows.
 #[inline(always)]
-pub(crate) fn summarise_rotation(n: usize, grid: &[i32], scale: f64) -> (usize, f64, f64) {
+pub(crate) fn summarise_rotation(n: usize, grid: &[i32], scale: f64) -> Vec<f64> {
     let (column_max, sums) = rotation_column_sums(n, grid, scale);
-    rotation_from_column_sums(&column_max, &sums, scale)
+    rotation_marginals(&column_max, &sums, scale)
 }
 
 /// Per Θ column of a level grid: its maximum `m_Θ` and `Σ_Φ exp((logL[Φ,
@@ -520,19 +526,19 @@ pub(crate) fn rotation_column_sums(n: usize, grid: &[i32], scale: f64) -> (Vec<i
     (column_max, sums)
 }
 
-/// The best Θ (the first maximum of the log-marginals `m_Θ / scale +
-/// ln sums_Θ`), its posterior share and log-odds.
-pub(crate) fn rotation_from_column_sums(
-    column_max: &[i32],
-    sums: &[f64],
-    scale: f64,
-) -> (usize, f64, f64) {
-    let n = column_max.len();
-    let marginals: Vec<f64> = column_max
+/// The log-marginals `m_Θ / scale + ln sums_Θ` of [`rotation_column_sums`].
+pub(crate) fn rotation_marginals(column_max: &[i32], sums: &[f64], scale: f64) -> Vec<f64> {
+    column_max
         .iter()
         .zip(sums)
         .map(|(&m, &s)| f64::from(m) / scale + s.ln())
-        .collect();
+        .collect()
+}
+
+/// The best Θ (the first maximum of the log-marginals), its posterior share
+/// and log-odds.
+pub(crate) fn best_rotation(marginals: &[f64]) -> (usize, f64, f64) {
+    let n = marginals.len();
     let best = (0..n)
         .max_by(|&a, &b| marginals[a].total_cmp(&marginals[b]).then(b.cmp(&a)))
         .expect("N ≥ 2");
@@ -562,6 +568,8 @@ pub(crate) struct Summary {
     pub(crate) gap_levels: i64,
     /// `Σ_{b ≠ argmax} exp((level_b − second) / scale)`, ≥ 1.
     pub(crate) rest_sum: f64,
+    /// The maximum level sum itself.
+    pub(crate) max_level: i32,
 }
 
 impl Summary {
@@ -979,6 +987,7 @@ pub(crate) fn finish_summary(
         argmax,
         gap_levels: i64::from(max) - i64::from(second),
         rest_sum: rest_sum(LevelExp::new(scale)),
+        max_level: max,
     }
 }
 
@@ -1058,6 +1067,9 @@ impl LutTable {
             phi_bin: (summary.argmax / n) as u16,
         };
         let log_odds = summary.log_odds(self.scale);
+        // logsumexp = max + ln(1 + exp(−λ)), written stably as a softplus.
+        let max_log_likelihood = self.log_likelihood_of(summary.max_level, correspondences.len());
+        let log_evidence = max_log_likelihood + softplus(-log_odds) - 2.0 * (n as f64).ln();
         // As `binning.pose_bin_centre(bin)`, without its four `fmod` calls.
         let pose = RelativePose {
             theta_rad: self.pose_centres_rad[usize::from(bin.theta_bin)],
@@ -1069,7 +1081,17 @@ impl LutTable {
             phi_bin: bin.phi_bin,
             similarity: similarity_from_log_odds(log_odds),
             log_odds,
+            log_evidence,
         })
+    }
+}
+
+/// `ln(1 + exp(x))` without overflow or loss for large `|x|`.
+pub(crate) fn softplus(x: f64) -> f64 {
+    if x > 0.0 {
+        x + (-x).exp().ln_1p()
+    } else {
+        x.exp().ln_1p()
     }
 }
 
@@ -1094,8 +1116,8 @@ impl LutTable {
         scratch: &mut LutScratch,
     ) -> Result<LutRotationScore, LutError> {
         let binning = self.checked_binning(correspondences)?;
-        let (best, similarity, log_odds) =
-            kernel.rotation(&self.slabs(), correspondences, scratch, self.scale);
+        let marginals = kernel.rotation(&self.slabs(), correspondences, scratch, self.scale);
+        let (best, similarity, log_odds) = best_rotation(&marginals);
         // best < N ≤ 65536.
         let theta_bin = best as u16;
         Ok(LutRotationScore {
@@ -1104,6 +1126,32 @@ impl LutTable {
             similarity,
             log_odds,
         })
+    }
+}
+
+impl LutTable {
+    /// Not in the chapter: the bin-size-free rotation posterior (see
+    /// [`LutWindowScore`](crate::LutWindowScore)), the mass of the best
+    /// rotation window `±half_width_rad` with φ summed out. Fails if the
+    /// half-width is not in `(0, π − 2π/N)`.
+    pub fn score_window_into(
+        &self,
+        correspondences: &[BinnedCorrespondence],
+        half_width_rad: f64,
+        scratch: &mut LutScratch,
+    ) -> Result<crate::LutWindowScore, LutError> {
+        self.checked_binning(correspondences)?;
+        let bin_width = std::f64::consts::TAU / f64::from(self.n_bins());
+        if !(half_width_rad > 0.0 && half_width_rad < std::f64::consts::PI - bin_width) {
+            return Err(LutError::InvalidConfig {
+                field: "rotation window half-width",
+                value: half_width_rad.to_string(),
+                expected: "radians in (0, π − 2π/N)",
+            });
+        }
+        let marginals =
+            Kernel::detect().rotation(&self.slabs(), correspondences, scratch, self.scale);
+        Ok(crate::window::window_posterior(&marginals, half_width_rad))
     }
 }
 

@@ -20,7 +20,7 @@ use std::arch::x86_64::{
 
 use super::{
     BLOCK, LevelExp, LutScratch, SUM_GROUP, SUM_LANES, Slabs, Stream, Summary, add_block_generic,
-    exp_tables, finish_summary, fold_lanes, rotation_from_column_sums, shifts, summarise_rotation,
+    exp_tables, finish_summary, fold_lanes, rotation_marginals, shifts, summarise_rotation,
     vote_blocks,
 };
 #[cfg(doc)]
@@ -73,7 +73,7 @@ pub(super) fn rotation(
     corr: &[BinnedCorrespondence],
     scratch: &mut LutScratch,
     scale: f64,
-) -> (usize, f64, f64) {
+) -> Vec<f64> {
     let top = vote(slabs, corr, scratch, |block, out, streams| {
         add_block_128_blend(slabs, block, out, streams)
     });
@@ -86,7 +86,7 @@ pub(super) fn rotation_vbmi(
     corr: &[BinnedCorrespondence],
     scratch: &mut LutScratch,
     scale: f64,
-) -> (usize, f64, f64) {
+) -> Vec<f64> {
     let top = vote(slabs, corr, scratch, |block, out, streams| {
         add_block_128_permute(slabs, block, out, streams)
     });
@@ -103,7 +103,7 @@ fn summarise_rotation_avx512(
     scratch: &LutScratch,
     one_block: bool,
     scale: f64,
-) -> (usize, f64, f64) {
+) -> Vec<f64> {
     let (column_max, sums) = match (n, one_block) {
         (128, true) => {
             let costs = &scratch.block[..];
@@ -127,7 +127,7 @@ fn summarise_rotation_avx512(
         }
         _ => return summarise_rotation(n, &scratch.levels, scale),
     };
-    rotation_from_column_sums(&column_max, &sums, scale)
+    rotation_marginals(&column_max, &sums, scale)
 }
 
 /// [`rotation_column_sums`] for N = 128, bit for bit, on the levels that

@@ -1,0 +1,626 @@
+//! Not in the chapter: the probability that two images show the **same
+//! place**, by Bayes over two hypotheses (the chapter's §4.5 open questions:
+//! the unmatched features, and a similarity that asks whether the images
+//! overlap at all). The derivation and its assumptions are in the project's
+//! `docs/measures.md`.
+//!
+//! * **H1, same place.** The pose `(Θ, Φ)` is uniform over the N² bins and
+//!   each correspondence is drawn from the LUT: `p(ξ | H1) = (1/N²) Σ_b
+//!   Π_k h(X_k, Y_k, Z_k)`, which is [`LutScore::log_evidence`].
+//! * **H0, another place.** Every correspondence is a chance match, drawn
+//!   independently of any pose from `p0(A_i, A_j, Z) = h0(D, Z) / N` with
+//!   `D = (A_j − A_i) mod N`: the azimuth in image i carries nothing, the
+//!   relative azimuth and the elevations are learned from training pairs
+//!   that are not the same place ([`ChanceTrainer`]).
+//! * **The match count.** Of the `m = min(F_i, F_j)` features that could
+//!   match, `K` did: `K | m ~ BetaBinomial(m, a, b)` with its own `(a, b)`
+//!   under each hypothesis, fitted by maximum likelihood on the training
+//!   pairs ([`BetaBinomial::fit`]). This is how the unmatched features
+//!   enter: `m − K` failures of the same trials.
+//! * **Prior.** `P(H1)` is the share of same-place pairs in the training
+//!   run.
+//!
+//! The posterior log-odds is the sum `ln P(H1)/P(H0) + ln p(K | m, H1)/p(K |
+//! m, H0) + ln p(ξ | K, H1)/p(ξ | K, H0)`, each term reported apart
+//! ([`SamePlaceScore`]).
+
+use std::collections::BTreeMap;
+
+use crate::binning::check_bins_below;
+use crate::{BinnedCorrespondence, LutBinning, LutError, LutScore};
+
+/// The chance-match histogram `h0(D, Z)` over the N² cells of relative
+/// azimuth and z, from training pairs that are not the same place.
+///
+/// Counts are integers, so (as for [`LutTrainer`](crate::LutTrainer)) the
+/// result does not depend on the order of the pairs or on how they are
+/// split between trainers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChanceTrainer {
+    n_bins: u16,
+    /// `counts[D · N + Z]`.
+    counts: Vec<u64>,
+    correspondences: u64,
+}
+
+impl ChanceTrainer {
+    /// An empty histogram for correspondences binned by `binning`.
+    pub fn new(binning: &LutBinning) -> Self {
+        let n = usize::from(binning.n_bins());
+        Self {
+            n_bins: binning.n_bins(),
+            counts: vec![0; n * n],
+            correspondences: 0,
+        }
+    }
+
+    /// Adds the correspondences of one ordered pair that is not the same
+    /// place.
+    pub fn add_pair(&mut self, correspondences: &[BinnedCorrespondence]) -> Result<(), LutError> {
+        check_bins_below(self.n_bins, correspondences)?;
+        let n = usize::from(self.n_bins);
+        for c in correspondences {
+            let d = (usize::from(c.a_j) + n - usize::from(c.a_i)) % n;
+            self.counts[d * n + usize::from(c.z)] += 1;
+        }
+        self.correspondences += correspondences.len() as u64;
+        Ok(())
+    }
+
+    /// Adds another trainer's counts.
+    pub fn merge(&mut self, other: &ChanceTrainer) {
+        assert_eq!(self.n_bins, other.n_bins, "chance trainers of one binning");
+        for (mine, theirs) in self.counts.iter_mut().zip(&other.counts) {
+            *mine += theirs;
+        }
+        self.correspondences += other.correspondences;
+    }
+
+    /// Correspondences added so far.
+    pub fn correspondences(&self) -> u64 {
+        self.correspondences
+    }
+
+    /// `ln p0(A_i, A_j, Z) = ln h0(D, Z) − ln N` per cell `D · N + Z`, with
+    /// `h0 = (count + α) / Σ(count + α)`.
+    fn log_pmf(&self, alpha: f64) -> Vec<f64> {
+        let n = f64::from(self.n_bins);
+        let total = self.correspondences as f64 + alpha * n * n;
+        self.counts
+            .iter()
+            .map(|&c| (c as f64 + alpha).ln() - total.ln() - n.ln())
+            .collect()
+    }
+}
+
+/// The Beta-binomial distribution of a match count: `K` of `m` trials, the
+/// success probability drawn from `Beta(a, b)` (over-dispersed: pairs
+/// differ in how much they see of each other).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BetaBinomial {
+    /// `a > 0`.
+    pub a: f64,
+    /// `b > 0`.
+    pub b: f64,
+}
+
+/// `ln B(x, y) = lnΓ(x) + lnΓ(y) − lnΓ(x + y)`.
+fn ln_beta(x: f64, y: f64) -> f64 {
+    libm::lgamma(x) + libm::lgamma(y) - libm::lgamma(x + y)
+}
+
+/// `ln C(m, k)`.
+fn ln_binomial(m: u64, k: u64) -> f64 {
+    libm::lgamma(m as f64 + 1.0) - libm::lgamma(k as f64 + 1.0) - libm::lgamma((m - k) as f64 + 1.0)
+}
+
+impl BetaBinomial {
+    /// `ln P(K = k | m) = ln C(m, k) + ln B(k + a, m − k + b) − ln B(a, b)`;
+    /// −∞ for `k > m`.
+    pub fn log_pmf(&self, k: u64, m: u64) -> f64 {
+        if k > m {
+            return f64::NEG_INFINITY;
+        }
+        ln_binomial(m, k) + ln_beta(k as f64 + self.a, (m - k) as f64 + self.b)
+            - ln_beta(self.a, self.b)
+    }
+
+    /// The maximum-likelihood `(a, b)` of weighted samples `(k, m) → count`
+    /// (every `k ≤ m`), searched over the mean `a / (a + b)` and the
+    /// precision `a + b` (each in turn, by golden sections, until neither
+    /// moves). Fails with fewer than two samples or when every sample is
+    /// all-or-nothing in the same way (no finite maximum).
+    pub fn fit(samples: &MatchCountSamples) -> Result<Self, LutError> {
+        let total: u64 = samples.by_count.values().sum();
+        if total < 2 {
+            return Err(LutError::TooFewSamples {
+                what: "match-count samples",
+                count: total,
+            });
+        }
+        // ln L = Σ w [ln B(k + a, m − k + b) − ln B(a, b)] + const: three
+        // one-dimensional histograms make each evaluation cheap.
+        let mut successes: BTreeMap<u64, u64> = BTreeMap::new();
+        let mut failures: BTreeMap<u64, u64> = BTreeMap::new();
+        let mut trials: BTreeMap<u64, u64> = BTreeMap::new();
+        for (&(k, m), &w) in &samples.by_count {
+            *successes.entry(k).or_default() += w;
+            *failures.entry(m - k).or_default() += w;
+            *trials.entry(m).or_default() += w;
+        }
+        if successes.keys().all(|&k| k == 0) || failures.keys().all(|&f| f == 0) {
+            return Err(LutError::TooFewSamples {
+                what: "match-count samples with both matches and unmatched features",
+                count: total,
+            });
+        }
+        let log_likelihood = |a: f64, b: f64| -> f64 {
+            let sum = |h: &BTreeMap<u64, u64>, shift: f64| -> f64 {
+                h.iter()
+                    .map(|(&v, &w)| w as f64 * libm::lgamma(v as f64 + shift))
+                    .sum()
+            };
+            sum(&successes, a) + sum(&failures, b) - sum(&trials, a + b)
+                + total as f64 * (libm::lgamma(a + b) - libm::lgamma(a) - libm::lgamma(b))
+        };
+        // Parameters: logit of the mean, log of the precision.
+        let of = |u: f64, v: f64| {
+            let mean = 1.0 / (1.0 + (-u).exp());
+            let precision = v.exp();
+            (mean * precision, (1.0 - mean) * precision)
+        };
+        let value = |u: f64, v: f64| {
+            let (a, b) = of(u, v);
+            log_likelihood(a, b)
+        };
+        let pooled: f64 = {
+            let (k, m) = samples
+                .by_count
+                .iter()
+                .fold((0.0, 0.0), |(k, m), (&(ki, mi), &w)| {
+                    (k + (ki * w) as f64, m + (mi * w) as f64)
+                });
+            (k / m).clamp(1e-6, 1.0 - 1e-6)
+        };
+        let (mut u, mut v) = ((pooled / (1.0 - pooled)).ln(), 1.0);
+        for _ in 0..60 {
+            let (u0, v0) = (u, v);
+            u = golden_section_max(|x| value(x, v), u - 4.0, u + 4.0);
+            v = golden_section_max(|x| value(u, x), (v - 4.0).max(-12.0), (v + 4.0).min(16.0));
+            if (u - u0).abs() < 1e-9 && (v - v0).abs() < 1e-9 {
+                break;
+            }
+        }
+        let (a, b) = of(u, v);
+        Ok(Self { a, b })
+    }
+}
+
+/// The argmax of a unimodal function on `[lo, hi]` by golden sections, to
+/// 1e-10 of the interval.
+fn golden_section_max(f: impl Fn(f64) -> f64, lo: f64, hi: f64) -> f64 {
+    let ratio = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut lo, mut hi) = (lo, hi);
+    let mut x1 = hi - ratio * (hi - lo);
+    let mut x2 = lo + ratio * (hi - lo);
+    let (mut f1, mut f2) = (f(x1), f(x2));
+    while hi - lo > 1e-10 * (1.0 + hi.abs().max(lo.abs())) {
+        if f1 < f2 {
+            lo = x1;
+            x1 = x2;
+            f1 = f2;
+            x2 = lo + ratio * (hi - lo);
+            f2 = f(x2);
+        } else {
+            hi = x2;
+            x2 = x1;
+            f2 = f1;
+            x1 = hi - ratio * (hi - lo);
+            f1 = f(x1);
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Match counts of training pairs, `(K, m) → pairs`, for
+/// [`BetaBinomial::fit`]; mergeable and order-free.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MatchCountSamples {
+    by_count: BTreeMap<(u64, u64), u64>,
+}
+
+impl MatchCountSamples {
+    /// Adds one pair with `matches` of `min(features_i, features_j)`
+    /// possible.
+    pub fn add(&mut self, matches: usize, features_i: usize, features_j: usize) {
+        let m = features_i.min(features_j) as u64;
+        let k = (matches as u64).min(m);
+        *self.by_count.entry((k, m)).or_default() += 1;
+    }
+
+    /// Adds another set's samples.
+    pub fn merge(&mut self, other: &MatchCountSamples) {
+        for (&key, &w) in &other.by_count {
+            *self.by_count.entry(key).or_default() += w;
+        }
+    }
+
+    /// Pairs added so far.
+    pub fn pairs(&self) -> u64 {
+        self.by_count.values().sum()
+    }
+}
+
+/// What the same-place model learns on the training run.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SamePlaceTrainer {
+    chance: Option<ChanceTrainer>,
+    same_counts: MatchCountSamples,
+    other_counts: MatchCountSamples,
+}
+
+impl SamePlaceTrainer {
+    /// An empty trainer for correspondences binned by `binning`.
+    pub fn new(binning: &LutBinning) -> Self {
+        Self {
+            chance: Some(ChanceTrainer::new(binning)),
+            ..Self::default()
+        }
+    }
+
+    /// Adds one training pair: its correspondences in both orders (i to j,
+    /// j to i), its feature counts, and whether it is the same place.
+    pub fn add_pair(
+        &mut self,
+        forward: &[BinnedCorrespondence],
+        backward: &[BinnedCorrespondence],
+        features_i: usize,
+        features_j: usize,
+        same_place: bool,
+    ) -> Result<(), LutError> {
+        if same_place {
+            self.same_counts.add(forward.len(), features_i, features_j);
+        } else {
+            self.other_counts.add(forward.len(), features_i, features_j);
+            let chance = self.chance.as_mut().expect("made by new");
+            chance.add_pair(forward)?;
+            chance.add_pair(backward)?;
+        }
+        Ok(())
+    }
+
+    /// Adds another trainer's samples.
+    pub fn merge(&mut self, other: &SamePlaceTrainer) {
+        if let (Some(mine), Some(theirs)) = (self.chance.as_mut(), other.chance.as_ref()) {
+            mine.merge(theirs);
+        }
+        self.same_counts.merge(&other.same_counts);
+        self.other_counts.merge(&other.other_counts);
+    }
+
+    /// Fits the model; `alpha` smooths the chance histogram as the LUT's α
+    /// smooths its table. Fails without enough pairs of either kind.
+    pub fn finish(self, alpha: f64) -> Result<SamePlaceModel, LutError> {
+        let chance = self.chance.expect("made by new");
+        let (same, other) = (self.same_counts.pairs(), self.other_counts.pairs());
+        if same == 0 || other == 0 {
+            return Err(LutError::TooFewSamples {
+                what: "training pairs of both kinds (same place and not)",
+                count: same.min(other),
+            });
+        }
+        Ok(SamePlaceModel {
+            n_bins: chance.n_bins,
+            chance_log_pmf: chance.log_pmf(alpha),
+            same_counts: BetaBinomial::fit(&self.same_counts)?,
+            other_counts: BetaBinomial::fit(&self.other_counts)?,
+            log_prior_odds: (same as f64 / other as f64).ln(),
+            same_pairs: same,
+            other_pairs: other,
+            chance_correspondences: chance.correspondences,
+        })
+    }
+}
+
+/// The learned same-place model: `h0`, the two match-count laws and the
+/// prior.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SamePlaceModel {
+    n_bins: u16,
+    /// `ln p0` per correspondence cell `D · N + Z`.
+    chance_log_pmf: Vec<f64>,
+    /// `K | m` under H1.
+    pub same_counts: BetaBinomial,
+    /// `K | m` under H0.
+    pub other_counts: BetaBinomial,
+    /// `ln P(H1) / P(H0)`.
+    pub log_prior_odds: f64,
+    /// Same-place training pairs.
+    pub same_pairs: u64,
+    /// Other training pairs.
+    pub other_pairs: u64,
+    /// Correspondences in the chance histogram (both orders).
+    pub chance_correspondences: u64,
+}
+
+/// The same-place probability of one pair and its three terms (nats).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SamePlaceScore {
+    /// `P(H1 | ξ, K, m)`.
+    pub probability: f64,
+    /// Its logit, the sum of the three terms below: ranks without
+    /// saturating.
+    pub log_odds: f64,
+    /// `ln P(H1) / P(H0)`.
+    pub log_prior_odds: f64,
+    /// `ln p(K | m, H1) / p(K | m, H0)`.
+    pub log_count_ratio: f64,
+    /// `ln p(ξ | K, H1) / p(ξ | K, H0)`.
+    pub log_bayes_factor: f64,
+}
+
+impl SamePlaceModel {
+    /// N of the binning the model was trained for.
+    pub fn n_bins(&self) -> u16 {
+        self.n_bins
+    }
+
+    /// `ln p0` of every correspondence, summed.
+    pub fn chance_log_likelihood(
+        &self,
+        correspondences: &[BinnedCorrespondence],
+    ) -> Result<f64, LutError> {
+        check_bins_below(self.n_bins, correspondences)?;
+        let n = usize::from(self.n_bins);
+        Ok(correspondences
+            .iter()
+            .map(|c| {
+                let d = (usize::from(c.a_j) + n - usize::from(c.a_i)) % n;
+                self.chance_log_pmf[d * n + usize::from(c.z)]
+            })
+            .sum())
+    }
+
+    /// The same-place probability of a pair from its LUT score (same
+    /// correspondences, a table of the same N), its correspondences and its
+    /// two feature counts.
+    pub fn score(
+        &self,
+        lut: &LutScore,
+        correspondences: &[BinnedCorrespondence],
+        features_i: usize,
+        features_j: usize,
+    ) -> Result<SamePlaceScore, LutError> {
+        let m = features_i.min(features_j) as u64;
+        let k = (correspondences.len() as u64).min(m);
+        let log_count_ratio = self.same_counts.log_pmf(k, m) - self.other_counts.log_pmf(k, m);
+        let log_bayes_factor = lut.log_evidence - self.chance_log_likelihood(correspondences)?;
+        let log_odds = self.log_prior_odds + log_count_ratio + log_bayes_factor;
+        Ok(SamePlaceScore {
+            probability: 1.0 / (1.0 + (-log_odds).exp()),
+            log_odds,
+            log_prior_odds: self.log_prior_odds,
+            log_count_ratio,
+            log_bayes_factor,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{RngExt, SeedableRng};
+    use rand_distr::{Beta, Binomial, Distribution};
+    use rand_pcg::Pcg64;
+
+    use super::*;
+    use crate::synthetic::SceneModel;
+    use crate::{LutConfig, LutTrainer, TrainingSetHash};
+
+    #[test]
+    fn beta_binomial_by_hand_and_normalised() {
+        // Beta(1, 1) is uniform: every count of m trials has 1 / (m + 1).
+        let uniform = BetaBinomial { a: 1.0, b: 1.0 };
+        for k in [0, 3, 10] {
+            assert!((uniform.log_pmf(k, 10) + 11f64.ln()).abs() < 1e-10);
+        }
+        assert_eq!(uniform.log_pmf(11, 10), f64::NEG_INFINITY);
+        let law = BetaBinomial { a: 0.7, b: 3.2 };
+        let total: f64 = (0..=30).map(|k| law.log_pmf(k, 30).exp()).sum();
+        assert!((total - 1.0).abs() < 1e-10, "{total}");
+    }
+
+    #[test]
+    fn fit_recovers_the_law_it_was_drawn_from() {
+        let mut rng = Pcg64::seed_from_u64(41);
+        let truth = Beta::new(2.0, 30.0).expect("valid");
+        let mut samples = MatchCountSamples::default();
+        for _ in 0..20_000 {
+            let m: u64 = rng.random_range(50..400);
+            let p = truth.sample(&mut rng);
+            let k = Binomial::new(m, p).expect("valid").sample(&mut rng);
+            samples.add(k as usize, m as usize, m as usize + 7);
+        }
+        let fitted = BetaBinomial::fit(&samples).expect("enough samples");
+        let mean = fitted.a / (fitted.a + fitted.b);
+        assert!((mean - 2.0 / 32.0).abs() < 0.002, "{fitted:?}");
+        assert!((fitted.a + fitted.b - 32.0).abs() < 3.0, "{fitted:?}");
+        // The maximum: nudging either parameter lowers the likelihood.
+        let log_likelihood = |law: BetaBinomial| -> f64 {
+            samples
+                .by_count
+                .iter()
+                .map(|(&(k, m), &w)| w as f64 * law.log_pmf(k, m))
+                .sum()
+        };
+        let best = log_likelihood(fitted);
+        for (da, db) in [(1.01, 1.0), (0.99, 1.0), (1.0, 1.01), (1.0, 0.99)] {
+            let nudged = BetaBinomial {
+                a: fitted.a * da,
+                b: fitted.b * db,
+            };
+            assert!(log_likelihood(nudged) < best);
+        }
+    }
+
+    #[test]
+    fn fit_refuses_what_has_no_maximum() {
+        let mut none_match = MatchCountSamples::default();
+        none_match.add(0, 50, 60);
+        none_match.add(0, 80, 60);
+        assert!(BetaBinomial::fit(&none_match).is_err());
+        assert!(BetaBinomial::fit(&MatchCountSamples::default()).is_err());
+    }
+
+    #[test]
+    fn chance_histogram_by_hand() {
+        let binning = LutBinning::new(&LutConfig {
+            n_bins: 4,
+            ..LutConfig::default()
+        })
+        .expect("valid");
+        let mut chance = ChanceTrainer::new(&binning);
+        let c = BinnedCorrespondence {
+            a_i: 3,
+            a_j: 1,
+            z: 2,
+        };
+        chance.add_pair(&[c, c]).expect("in range");
+        // D = (1 − 3) mod 4 = 2: cell 2 · 4 + 2 holds both.
+        assert_eq!(chance.counts[10], 2);
+        let log_pmf = chance.log_pmf(1.0);
+        // h0 = (2 + 1) / (2 + 16), over N = 4 values of A_i.
+        assert!((log_pmf[10] - (3.0f64 / 18.0 / 4.0).ln()).abs() < 1e-12);
+        let total: f64 = log_pmf.iter().map(|l| 4.0 * l.exp()).sum();
+        assert!(
+            (total - 1.0).abs() < 1e-12,
+            "p0 sums to 1 over the N³ cells"
+        );
+        let out = BinnedCorrespondence { z: 4, ..c };
+        assert!(chance.add_pair(&[out]).is_err());
+    }
+
+    /// A LUT16 and a same-place model trained on the synthetic scene:
+    /// same-place pairs are scene pairs, other pairs are all outliers.
+    fn trained() -> (crate::LutTable, SamePlaceModel, LutBinning) {
+        let config = LutConfig::lut16();
+        let mut lut = LutTrainer::new(&config).expect("valid");
+        let binning = lut.binning();
+        let mut same_place = SamePlaceTrainer::new(&binning);
+        let scene = SceneModel::default();
+        let chance = SceneModel {
+            outlier_fraction: 1.0,
+            correspondences: 12,
+            ..scene
+        };
+        let mut rng = Pcg64::seed_from_u64(43);
+        for index in 0..3_000 {
+            let same = index % 3 == 0;
+            let pair = if same { scene } else { chance }.pair(&mut rng);
+            let forward: Vec<_> = pair
+                .bearings
+                .iter()
+                .map(|b| binning.bin_pair(b).expect("finite"))
+                .collect();
+            let swapped: Vec<dataset::BearingPair> = pair
+                .bearings
+                .iter()
+                .map(|b| dataset::BearingPair {
+                    in_i: b.in_j,
+                    in_j: b.in_i,
+                })
+                .collect();
+            let backward: Vec<_> = swapped
+                .iter()
+                .map(|b| binning.bin_pair(b).expect("finite"))
+                .collect();
+            lut.add_world_pair(&forward, &pair.pose_i, &pair.pose_j)
+                .expect("in range");
+            let features = 150 + index % 50;
+            same_place
+                .add_pair(&forward, &backward, features, features + 20, same)
+                .expect("in range");
+        }
+        let model = same_place.finish(1.0).expect("both kinds");
+        (lut.finish(TrainingSetHash([3; 32])), model, binning)
+    }
+
+    #[test]
+    fn score_matches_its_definition() {
+        let (table, model, binning) = trained();
+        let mut rng = Pcg64::seed_from_u64(47);
+        let pair = SceneModel::default().pair(&mut rng);
+        let c: Vec<_> = pair
+            .bearings
+            .iter()
+            .map(|b| binning.bin_pair(b).expect("finite"))
+            .collect();
+        let score = model
+            .score(&table.score(&c).expect("valid"), &c, 200, 180)
+            .expect("valid");
+        // ln p(ξ | H1) from the log-likelihood grid, ln p(ξ | H0) from h0.
+        let grid = table.log_likelihood(&c).expect("valid");
+        let max = grid.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let evidence = max + grid.iter().map(|v| (v - max).exp()).sum::<f64>().ln() - 256f64.ln();
+        let chance: f64 = c
+            .iter()
+            .map(|c| {
+                let d = (usize::from(c.a_j) + 16 - usize::from(c.a_i)) % 16;
+                model.chance_log_pmf[d * 16 + usize::from(c.z)]
+            })
+            .sum();
+        assert!((score.log_bayes_factor - (evidence - chance)).abs() < 1e-9);
+        let k = c.len() as u64;
+        let counts = model.same_counts.log_pmf(k, 180) - model.other_counts.log_pmf(k, 180);
+        assert!((score.log_count_ratio - counts).abs() < 1e-12);
+        assert!(
+            (model.log_prior_odds - 0.5f64.ln()).abs() < 1e-3,
+            "1 in 3 pairs"
+        );
+        let sum = score.log_prior_odds + score.log_count_ratio + score.log_bayes_factor;
+        assert!((score.log_odds - sum).abs() < 1e-12);
+        assert!((score.probability - 1.0 / (1.0 + (-sum).exp())).abs() < 1e-15);
+    }
+
+    #[test]
+    fn tells_scene_pairs_from_chance_pairs() {
+        let (table, model, binning) = trained();
+        let mut rng = Pcg64::seed_from_u64(53);
+        let bayes_factor = |model_of: SceneModel, rng: &mut Pcg64| -> f64 {
+            let pair = model_of.pair(rng);
+            let c: Vec<_> = pair
+                .bearings
+                .iter()
+                .map(|b| binning.bin_pair(b).expect("finite"))
+                .collect();
+            model
+                .score(&table.score(&c).expect("valid"), &c, 150, 150)
+                .expect("valid")
+                .log_bayes_factor
+        };
+        // The same number of correspondences either way, so only their
+        // geometry tells the pairs apart.
+        let scene = SceneModel {
+            correspondences: 12,
+            ..SceneModel::default()
+        };
+        let chance = SceneModel {
+            outlier_fraction: 1.0,
+            ..scene
+        };
+        let trials = 200;
+        let scene_positive = (0..trials)
+            .filter(|_| bayes_factor(scene, &mut rng) > 0.0)
+            .count();
+        let chance_negative = (0..trials)
+            .filter(|_| bayes_factor(chance, &mut rng) < 0.0)
+            .count();
+        assert!(
+            scene_positive > trials * 9 / 10,
+            "{scene_positive} of {trials}"
+        );
+        assert!(
+            chance_negative > trials * 9 / 10,
+            "{chance_negative} of {trials}"
+        );
+    }
+}
