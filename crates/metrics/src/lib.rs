@@ -54,6 +54,7 @@
 //! ```
 
 mod bootstrap;
+mod calibration;
 mod config;
 mod evaluate;
 mod ranking;
@@ -61,6 +62,7 @@ mod roc;
 mod topk;
 
 pub use bootstrap::OnsetInterval;
+pub use calibration::{Calibration, LOG_LOSS_EPSILON, ReliabilityBin, calibration};
 pub use config::{MetricsConfig, TopK};
 pub use evaluate::{CriterionSummary, Evaluation, MetricsSummary, Poses, evaluate};
 pub use ranking::{Criterion, HomeId, Ranking, ScoredPair, TieBlock, pose_success};
@@ -70,6 +72,30 @@ pub use topk::{ConfusionMatrix, Link, LinkIntensity, TieCut, scaled_k};
 /// Errors of the metrics.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MetricsError {
+    /// Calibration needs one outcome per prediction.
+    #[error("calibration: {predictions} predictions for {outcomes} outcomes; expected one each")]
+    LengthMismatch {
+        /// Predictions given.
+        predictions: usize,
+        /// Outcomes given.
+        outcomes: usize,
+    },
+    /// Calibration needs at least one pair and one bin.
+    #[error("calibration: {pairs} pairs in {bins} bins; expected at least one of each")]
+    EmptyCalibration {
+        /// Pairs given.
+        pairs: usize,
+        /// Bins asked for.
+        bins: usize,
+    },
+    /// A calibrated measure's prediction is not a probability.
+    #[error("calibration: prediction {index} is {value}; expected a probability in [0, 1]")]
+    NotAProbability {
+        /// Index of the pair in the input.
+        index: usize,
+        /// The value given.
+        value: f64,
+    },
     /// A pair's score is NaN, which cannot be ranked.
     #[error("pair {index} has a NaN score; expected a number (±infinity is allowed)")]
     NanScore {
