@@ -42,6 +42,9 @@ pub struct EvalConfig {
     /// The LUT measure (Eq. 4.3–4.5); `bins` is set per measure.
     #[serde(default)]
     pub lut: lut::LutConfig,
+    /// The LUT posteriors that are not in the chapter (`-win`, `-same`).
+    #[serde(default)]
+    pub lut_posteriors: LutPosteriorSection,
     /// FAB-MAP 2.0 (SPEC §4.4).
     #[serde(default)]
     pub fabmap: fabmap::FabmapConfig,
@@ -177,14 +180,7 @@ impl MeasureKind {
         match self {
             MeasureKind::Features => "Features".into(),
             MeasureKind::Ransac => "RANSAC".into(),
-            MeasureKind::Lut {
-                bins,
-                posterior: LutPosterior::BestBin,
-            } => format!("LUT{bins}"),
-            MeasureKind::Lut {
-                bins,
-                posterior: LutPosterior::BestRotation,
-            } => format!("LUT{bins}-rot"),
+            MeasureKind::Lut { bins, posterior } => format!("LUT{bins}{}", posterior.suffix()),
             MeasureKind::Fabmap => "FAB-MAP".into(),
         }
     }
@@ -202,6 +198,57 @@ pub enum LutPosterior {
     /// short baselines, so the best-bin mass of a true pair spreads over its
     /// φ neighbours). Labelled `LUT<N>-rot`.
     BestRotation,
+    /// Not in the chapter: the posterior mass of the best rotation window
+    /// `±lut_posteriors.rotation_window_rad`, φ summed out: the same width
+    /// for every N, so LUT16 and LUT128 compare (`lut::LutWindowScore`).
+    /// Labelled `LUT<N>-win`.
+    RotationWindow,
+    /// Not in the chapter: the probability that the two images show the
+    /// same place (`evaluation.same_place_radius_m`), by Bayes over "same
+    /// place" (the LUT likelihood, any pose) and "chance matches", with the
+    /// match count and the prior learned on the training run
+    /// (`lut::SamePlaceModel`). Labelled `LUT<N>-same`.
+    SamePlace,
+}
+
+impl LutPosterior {
+    /// What the label adds to `LUT<N>`.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            LutPosterior::BestBin => "",
+            LutPosterior::BestRotation => "-rot",
+            LutPosterior::RotationWindow => "-win",
+            LutPosterior::SamePlace => "-same",
+        }
+    }
+
+    /// Whether the similarity is the probability of the same place (the
+    /// others are posteriors of a pose given the same place).
+    pub fn is_same_place(self) -> bool {
+        self == LutPosterior::SamePlace
+    }
+}
+
+/// Settings of the LUT posteriors that are not in the chapter.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LutPosteriorSection {
+    /// Half-width δ of the rotation window of `LUT<N>-win`, radians, in
+    /// `(0, π/2]`. Default π/16 (0.196): the window is one LUT16 bin wide,
+    /// eight LUT128 bins.
+    pub rotation_window_rad: f64,
+    /// Additive smoothing of the chance-match histogram `h0(D, Z)` of
+    /// `LUT<N>-same`, counts per cell, > 0. Default 1.0 (the LUT's α).
+    pub chance_alpha: f64,
+}
+
+impl Default for LutPosteriorSection {
+    fn default() -> Self {
+        Self {
+            rotation_window_rad: std::f64::consts::PI / 16.0,
+            chance_alpha: 1.0,
+        }
+    }
 }
 
 fn default_measures() -> Vec<MeasureKind> {
@@ -213,6 +260,10 @@ fn default_measures() -> Vec<MeasureKind> {
         lut(16, LutPosterior::BestBin),
         lut(128, LutPosterior::BestRotation),
         lut(16, LutPosterior::BestRotation),
+        lut(128, LutPosterior::RotationWindow),
+        lut(16, LutPosterior::RotationWindow),
+        lut(128, LutPosterior::SamePlace),
+        lut(16, LutPosterior::SamePlace),
         MeasureKind::Fabmap,
     ]
 }
@@ -383,17 +434,35 @@ fn validate(loaded: &LoadedConfig) -> Result<()> {
         if config.measures[..k].contains(measure) {
             bail!("measures[{k}]: {} is listed twice", measure.label());
         }
-        if let MeasureKind::Lut { bins, .. } = measure {
+        if let MeasureKind::Lut { bins, posterior } = measure {
             let mut lut = config.lut;
             lut.n_bins = *bins;
             lut.validate()
                 .map_err(|e| anyhow::anyhow!("measures[{k}].bins: {e}"))?;
+            let window = config.lut_posteriors.rotation_window_rad;
+            let bin_width = std::f64::consts::TAU / f64::from(*bins);
+            if *posterior == LutPosterior::RotationWindow
+                && window >= std::f64::consts::PI - bin_width
+            {
+                bail!(
+                    "measures[{k}]: a rotation window of ±{window} rad leaves no mass outside \
+                     it with {bins} bins; use more bins or a narrower window"
+                );
+            }
         }
     }
     for (k, c) in config.ransac.sweep_thresholds_px.iter().enumerate() {
         if !(c.is_finite() && *c > 0.0) {
             bail!("ransac.sweep_thresholds_px[{k}]: must be positive, got {c}");
         }
+    }
+    let window = config.lut_posteriors.rotation_window_rad;
+    if !(window > 0.0 && window <= std::f64::consts::FRAC_PI_2) {
+        bail!("lut_posteriors.rotation_window_rad: must be in (0, π/2], got {window}");
+    }
+    let alpha = config.lut_posteriors.chance_alpha;
+    if !(alpha.is_finite() && alpha > 0.0) {
+        bail!("lut_posteriors.chance_alpha: must be a count > 0, got {alpha}");
     }
     if config.ransac.sweep_max_baseline_m.is_nan() || config.ransac.sweep_max_baseline_m <= 0.0 {
         bail!("ransac.sweep_max_baseline_m: must be positive");
@@ -481,7 +550,7 @@ mod tests {
     #[test]
     fn minimal_config_takes_the_defaults() {
         let loaded = load_text(MINIMAL).expect("valid");
-        assert_eq!(loaded.config.measures.len(), 7);
+        assert_eq!(loaded.config.measures.len(), 11);
         assert_eq!(loaded.config.pairs.fraction, 0.1);
         let homesim = loaded.homesim().expect("preset").expect("synthetic");
         assert_eq!(

@@ -135,6 +135,16 @@ pub fn run_loaded(
                 lut_config.n_bins = bins;
                 let mut measure = training_stage::train_lut(&lut_config, &training, &mut log)?;
                 measure.posterior = posterior;
+                measure.window_rad = config.lut_posteriors.rotation_window_rad;
+                if posterior.is_same_place() {
+                    measure.same_place = Some(training_stage::train_same_place(
+                        &measure,
+                        &config.evaluation,
+                        config.lut_posteriors.chance_alpha,
+                        &training,
+                        &mut log,
+                    )?);
+                }
                 heat_map_tables.push(measure.table.clone());
                 measures.push(Box::new(measure));
             }
@@ -192,16 +202,15 @@ pub fn run_loaded(
         ransac_scores,
         control.as_ref(),
     )?;
-    let threshold = config.evaluation.pose_success_threshold_rad;
     let evaluated: Vec<EvaluatedMeasure> = scores
         .iter()
-        .map(|s| EvaluatedMeasure::from_pairwise(s, &truth, threshold))
+        .map(|s| EvaluatedMeasure::from_pairwise(s, &truth, &config.evaluation))
         .chain(
             fabmap
                 .as_ref()
-                .map(|f| EvaluatedMeasure::from_fabmap(f, dataset)),
+                .map(|f| EvaluatedMeasure::from_fabmap(f, dataset, &config.evaluation)),
         )
-        .collect();
+        .collect::<Result<_>>()?;
     let mut timings = vec![report::tables::PerPairTiming::of(
         "matching",
         &matching_stage::time_matching(&sets.evaluation, &features, &config.matching, TIMED_PAIRS),

@@ -315,6 +315,7 @@ impl SamePlaceTrainer {
             same_counts: BetaBinomial::fit(&self.same_counts)?,
             other_counts: BetaBinomial::fit(&self.other_counts)?,
             log_prior_odds: (same as f64 / other as f64).ln(),
+            weights: (1.0, 1.0),
             same_pairs: same,
             other_pairs: other,
             chance_correspondences: chance.correspondences,
@@ -335,6 +336,11 @@ pub struct SamePlaceModel {
     pub other_counts: BetaBinomial,
     /// `ln P(H1) / P(H0)`.
     pub log_prior_odds: f64,
+    /// The weight of the two likelihood ratios, `(w_count, w_evidence)`:
+    /// 1 for the plain product of independent terms, below 1 where the
+    /// correspondences (or the count) carry less independent evidence than
+    /// the model assumes ([`SamePlaceModel::with_weights`]).
+    pub weights: (f64, f64),
     /// Same-place training pairs.
     pub same_pairs: u64,
     /// Other training pairs.
@@ -348,8 +354,8 @@ pub struct SamePlaceModel {
 pub struct SamePlaceScore {
     /// `P(H1 | ξ, K, m)`.
     pub probability: f64,
-    /// Its logit, the sum of the three terms below: ranks without
-    /// saturating.
+    /// Its logit, `prior + w_count · count + w_evidence · bayes_factor` of
+    /// the terms below and the model's weights: ranks without saturating.
     pub log_odds: f64,
     /// `ln P(H1) / P(H0)`.
     pub log_prior_odds: f64,
@@ -360,6 +366,12 @@ pub struct SamePlaceScore {
 }
 
 impl SamePlaceModel {
+    /// The model with the two likelihood ratios weighted by `(w_count,
+    /// w_evidence)`, e.g. from [`fit_weights`] on held-out pairs.
+    pub fn with_weights(self, weights: (f64, f64)) -> Self {
+        Self { weights, ..self }
+    }
+
     /// N of the binning the model was trained for.
     pub fn n_bins(&self) -> u16 {
         self.n_bins
@@ -395,7 +407,9 @@ impl SamePlaceModel {
         let k = (correspondences.len() as u64).min(m);
         let log_count_ratio = self.same_counts.log_pmf(k, m) - self.other_counts.log_pmf(k, m);
         let log_bayes_factor = lut.log_evidence - self.chance_log_likelihood(correspondences)?;
-        let log_odds = self.log_prior_odds + log_count_ratio + log_bayes_factor;
+        let (w_count, w_evidence) = self.weights;
+        let log_odds =
+            self.log_prior_odds + w_count * log_count_ratio + w_evidence * log_bayes_factor;
         Ok(SamePlaceScore {
             probability: 1.0 / (1.0 + (-log_odds).exp()),
             log_odds,
@@ -404,6 +418,91 @@ impl SamePlaceModel {
             log_bayes_factor,
         })
     }
+}
+
+/// One held-out training pair for [`fit_weights`]: its two log
+/// likelihood ratios under a model that did not see it, and whether it is
+/// the same place.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HeldOutPair {
+    /// `ln p(K | m, H1) / p(K | m, H0)`.
+    pub log_count_ratio: f64,
+    /// `ln p(ξ | K, H1) / p(ξ | K, H0)`.
+    pub log_bayes_factor: f64,
+    /// The truth.
+    pub same_place: bool,
+}
+
+/// The weights `(w_count, w_evidence)` that maximise the likelihood of the
+/// held-out pairs' labels under `logit P = log_prior_odds + w_count · count
+/// + w_evidence · bayes_factor` (a logistic regression with the prior as a
+/// fixed offset; concave, so a damped Newton's method finds its maximum). Fails without pairs of both kinds.
+pub fn fit_weights(held_out: &[HeldOutPair], log_prior_odds: f64) -> Result<(f64, f64), LutError> {
+    let same = held_out.iter().filter(|p| p.same_place).count() as u64;
+    let other = held_out.len() as u64 - same;
+    if same == 0 || other == 0 {
+        return Err(LutError::TooFewSamples {
+            what: "held-out pairs of both kinds (same place and not)",
+            count: same.min(other),
+        });
+    }
+    let features = |p: &HeldOutPair| [p.log_count_ratio, p.log_bayes_factor];
+    let log_likelihood = |w: [f64; 2]| -> f64 {
+        held_out
+            .iter()
+            .map(|p| {
+                let x = features(p);
+                let z = log_prior_odds + w[0] * x[0] + w[1] * x[1];
+                // ln σ(±z) = −softplus(∓z).
+                -crate::vote::softplus(if p.same_place { -z } else { z })
+            })
+            .sum()
+    };
+    // Newton's method from the prior alone, each step halved until the
+    // likelihood rises (a full step can overshoot where σ saturates).
+    let mut w = [0.0f64; 2];
+    let mut current = log_likelihood(w);
+    for _ in 0..200 {
+        let (mut gradient, mut hessian) = ([0.0f64; 2], [[0.0f64; 2]; 2]);
+        for p in held_out {
+            let x = features(p);
+            let z = log_prior_odds + w[0] * x[0] + w[1] * x[1];
+            let probability = 1.0 / (1.0 + (-z).exp());
+            let residual = f64::from(u8::from(p.same_place)) - probability;
+            let curvature = probability * (1.0 - probability);
+            for a in 0..2 {
+                gradient[a] += residual * x[a];
+                for b in 0..2 {
+                    hessian[a][b] += curvature * x[a] * x[b];
+                }
+            }
+        }
+        // Solve H Δ = g (H the negated Hessian), with a tiny ridge so that a
+        // degenerate term cannot make it singular.
+        let ridge = 1e-9 * (hessian[0][0] + hessian[1][1]) + 1e-12;
+        let (h00, h01, h11) = (hessian[0][0] + ridge, hessian[0][1], hessian[1][1] + ridge);
+        let determinant = h00 * h11 - h01 * h01;
+        let mut step = [
+            (h11 * gradient[0] - h01 * gradient[1]) / determinant,
+            (h00 * gradient[1] - h01 * gradient[0]) / determinant,
+        ];
+        let mut improved = false;
+        for _ in 0..60 {
+            let candidate = [w[0] + step[0], w[1] + step[1]];
+            let value = log_likelihood(candidate);
+            if value >= current {
+                w = candidate;
+                current = value;
+                improved = true;
+                break;
+            }
+            step = [step[0] / 2.0, step[1] / 2.0];
+        }
+        if !improved || step[0].abs().max(step[1].abs()) < 1e-10 {
+            break;
+        }
+    }
+    Ok((w[0], w[1]))
 }
 
 #[cfg(test)]
@@ -469,6 +568,29 @@ mod tests {
         none_match.add(0, 80, 60);
         assert!(BetaBinomial::fit(&none_match).is_err());
         assert!(BetaBinomial::fit(&MatchCountSamples::default()).is_err());
+    }
+
+    #[test]
+    fn fit_weights_recovers_the_weights_the_labels_were_drawn_with() {
+        let mut rng = Pcg64::seed_from_u64(59);
+        let (prior, truth) = (-1.5, (0.6, 0.25));
+        let held_out: Vec<HeldOutPair> = (0..40_000)
+            .map(|_| {
+                let count: f64 = rng.random_range(-6.0..8.0);
+                let evidence: f64 = rng.random_range(-30.0..40.0);
+                let z = prior + truth.0 * count + truth.1 * evidence;
+                let same_place = rng.random_range(0.0..1.0) < 1.0 / (1.0 + (-z).exp());
+                HeldOutPair {
+                    log_count_ratio: count,
+                    log_bayes_factor: evidence,
+                    same_place,
+                }
+            })
+            .collect();
+        let (w_count, w_evidence) = fit_weights(&held_out, prior).expect("both kinds");
+        assert!((w_count - truth.0).abs() < 0.05, "{w_count}");
+        assert!((w_evidence - truth.1).abs() < 0.01, "{w_evidence}");
+        assert!(fit_weights(&held_out[..0], prior).is_err());
     }
 
     #[test]

@@ -77,6 +77,22 @@ pub struct MetricsConfig {
     /// False-alarm rate at which the recall is reported, fraction. Default:
     /// 0.0003 (the zoom's edge).
     pub report_at_false_alarm_rate: f64,
+    /// Not in the chapter: two images show the **same place** when they are
+    /// in the same home and their cameras are at most this far apart,
+    /// metres. The same-place probability is trained for this event and
+    /// calibration is measured against it (beside "same home"). Default:
+    /// 2.0: in the synthetic homes, same-room pairs 1–2 m apart still share
+    /// twice the RANSAC inliers of pairs 3–8 m apart (`docs/measures.md`).
+    pub same_place_radius_m: f64,
+    /// Two images of one home are **another place** when their cameras are
+    /// at least this far apart, metres (images of two homes always are).
+    /// Pairs between the two radii may or may not see the same scene: they
+    /// are left out of the same-place training and calibration, as place
+    /// recognition benchmarks leave out the band between their positive
+    /// and negative radii. Default: 4.0, twice the same-place radius.
+    pub other_place_radius_m: f64,
+    /// Equal-width bins of the reliability diagrams. Default: 10.
+    pub calibration_bins: usize,
 }
 
 impl Default for MetricsConfig {
@@ -92,6 +108,9 @@ impl Default for MetricsConfig {
             zoom_false_alarm_rate_max: 0.0003,
             report_at_recall: 0.07,
             report_at_false_alarm_rate: 0.0003,
+            same_place_radius_m: 2.0,
+            other_place_radius_m: 4.0,
+            calibration_bins: 10,
         }
     }
 }
@@ -114,6 +133,19 @@ fn check_fraction(field: &'static str, value: f64) -> Result<(), MetricsError> {
 }
 
 impl MetricsConfig {
+    /// Whether two images `distance_m` apart in the same home (or in two
+    /// homes) are the same place (`Some(true)`), another place
+    /// (`Some(false)`), or in the band between the two radii (`None`).
+    pub fn same_place(&self, same_home: bool, distance_m: f64) -> Option<bool> {
+        if !same_home || distance_m >= self.other_place_radius_m {
+            Some(false)
+        } else if distance_m <= self.same_place_radius_m {
+            Some(true)
+        } else {
+            None
+        }
+    }
+
     /// Checks every field's range; the error names the field.
     pub fn validate(&self) -> Result<(), MetricsError> {
         match self.top_k {
@@ -163,6 +195,29 @@ impl MetricsConfig {
             "report_at_false_alarm_rate",
             self.report_at_false_alarm_rate,
         )?;
+        if !(self.same_place_radius_m.is_finite() && self.same_place_radius_m > 0.0) {
+            return Err(invalid(
+                "same_place_radius_m",
+                self.same_place_radius_m,
+                "a distance > 0 m",
+            ));
+        }
+        if !(self.other_place_radius_m.is_finite()
+            && self.other_place_radius_m >= self.same_place_radius_m)
+        {
+            return Err(invalid(
+                "other_place_radius_m",
+                self.other_place_radius_m,
+                "a distance at least same_place_radius_m",
+            ));
+        }
+        if !(1..=1000).contains(&self.calibration_bins) {
+            return Err(invalid(
+                "calibration_bins",
+                self.calibration_bins,
+                "1 to 1000 bins",
+            ));
+        }
         Ok(())
     }
 }

@@ -90,6 +90,9 @@ pub struct MeasureSummary {
     /// Pairs for which the measure had no pose (too few correspondences or
     /// no model), for measures that estimate poses.
     pub pairs_without_pose: Option<u64>,
+    /// Reliability, Brier score and log-loss, for measures whose
+    /// similarity is a probability.
+    pub calibration: Option<write::MeasureCalibration>,
 }
 
 /// Our onset ordering against the chapter's (Table 4.2).

@@ -30,7 +30,7 @@ fn onset_cell(m: &MeasureSummary) -> String {
 }
 
 /// Renders the Markdown tables.
-pub fn markdown(summary: &Summary, timings: &[PerPairTiming]) -> String {
+pub fn markdown(summary: &Summary, timings: &[PerPairTiming], same_place_radius_m: f64) -> String {
     let mut out = String::new();
     let all: Vec<&MeasureSummary> = summary
         .measures
@@ -137,6 +137,8 @@ pub fn markdown(summary: &Summary, timings: &[PerPairTiming]) -> String {
         "\nThe chapter: pose false-alarm rate at recall 0.07 is about 0.00086 for RANSAC and 0.00033 for LUT16.\n"
     );
 
+    calibration_table(&mut out, &all, same_place_radius_m);
+
     let _ = writeln!(
         out,
         "## Table 4.3: time per pair (measured in this run, not in summary.json)\n"
@@ -160,6 +162,54 @@ pub fn markdown(summary: &Summary, timings: &[PerPairTiming]) -> String {
     }
     out.push_str(&crate::stages::realism::markdown(&summary.realism));
     out
+}
+
+/// Bins of a reliability diagram that the calibration read-out counts.
+pub const CALIBRATION_MIN_PAIRS: u64 = 100;
+
+/// The calibration of every probabilistic measure against both events.
+fn calibration_table(out: &mut String, all: &[&MeasureSummary], radius_m: f64) {
+    let calibrated: Vec<_> = all
+        .iter()
+        .filter_map(|m| Some((m.label.as_str(), m.calibration.as_ref()?)))
+        .collect();
+    if calibrated.is_empty() {
+        return;
+    }
+    let _ = writeln!(out, "## Calibration of the probabilistic measures (not in the chapter)\n");
+    let _ = writeln!(
+        out,
+        "A measure whose similarity is a probability should come true as often as it says. \
+         Two events: *same home*, and *same place* (same home, cameras within {radius_m} m). \
+         Eq. 4.5 and the `-rot`/`-win` posteriors are probabilities of a pose *given* the same \
+         place, so neither event is theirs; `-same` predicts the same place; FAB-MAP's \
+         p(L_j | Z_i) is over its own pairs. Lower is better for the Brier score and the \
+         log-loss (nats); the gap is the largest |observed − predicted| over the reliability \
+         bins with at least {CALIBRATION_MIN_PAIRS} pairs.\n"
+    );
+    let _ = writeln!(
+        out,
+        "| measure | pairs | same home: Brier | log-loss | gap | same place: Brier | log-loss | gap |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
+    let gap = |c: &metrics::Calibration| {
+        c.max_gap(CALIBRATION_MIN_PAIRS)
+            .map_or("–".to_string(), |g| format!("{g:.3}"))
+    };
+    for (label, c) in calibrated {
+        let _ = writeln!(
+            out,
+            "| {label} | {} | {:.4} | {:.3} | {} | {:.4} | {:.3} | {} |",
+            c.same_home.pairs,
+            c.same_home.brier,
+            c.same_home.log_loss,
+            gap(&c.same_home),
+            c.same_place.brier,
+            c.same_place.log_loss,
+            gap(&c.same_place),
+        );
+    }
+    let _ = writeln!(out);
 }
 
 impl PerPairTiming {

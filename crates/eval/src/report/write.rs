@@ -37,6 +37,42 @@ pub struct EvaluatedMeasure {
     pub columns: Option<(Vec<f64>, Vec<Option<f64>>)>,
     /// Pairs without a pose estimate (pose measures only).
     pub pairs_without_pose: Option<u64>,
+    /// How well the similarity predicts "same home" and "same place", for
+    /// measures whose similarity is a probability.
+    pub calibration: Option<MeasureCalibration>,
+}
+
+/// The calibration of a probabilistic measure's similarity against the two
+/// events it could be read as predicting.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct MeasureCalibration {
+    /// Against "the two images are of the same home".
+    pub same_home: metrics::Calibration,
+    /// Against "same home, cameras within `same_place_radius_m`", over the
+    /// pairs that are either that or another place (`MetricsConfig::same_place`).
+    pub same_place: metrics::Calibration,
+}
+
+impl MeasureCalibration {
+    /// The calibration of `probabilities` against each pair's `(same home,
+    /// distance between the cameras)`.
+    fn of(
+        probabilities: &[f64],
+        pairs: impl Iterator<Item = (bool, f64)>,
+        config: &metrics::MetricsConfig,
+    ) -> Result<Self> {
+        let (same_home, distance_m): (Vec<bool>, Vec<f64>) = pairs.unzip();
+        let (place_probabilities, same_place): (Vec<f64>, Vec<bool>) = probabilities
+            .iter()
+            .zip(same_home.iter().zip(&distance_m))
+            .filter_map(|(&p, (&home, &d))| Some((p, config.same_place(home, d)?)))
+            .unzip();
+        let bins = config.calibration_bins;
+        Ok(Self {
+            same_home: metrics::calibration(probabilities, &same_home, bins)?,
+            same_place: metrics::calibration(&place_probabilities, &same_place, bins)?,
+        })
+    }
 }
 
 impl EvaluatedMeasure {
@@ -44,8 +80,9 @@ impl EvaluatedMeasure {
     pub fn from_pairwise(
         scores: &MeasureScores,
         truth: &[PairTruth],
-        pose_threshold_rad: f64,
-    ) -> Self {
+        config: &metrics::MetricsConfig,
+    ) -> Result<Self> {
+        let pose_threshold_rad = config.pose_success_threshold_rad;
         let pairs = scores
             .scores
             .iter()
@@ -63,7 +100,16 @@ impl EvaluatedMeasure {
                 },
             })
             .collect();
-        Self {
+        let calibration = scores
+            .similarity_is_probability
+            .then(|| {
+                let probabilities: Vec<f64> = scores.scores.iter().map(|s| s.similarity).collect();
+                let pairs = truth.iter().map(|t| (t.home_i == t.home_j, t.baseline_m));
+                MeasureCalibration::of(&probabilities, pairs, config)
+            })
+            .transpose()
+            .with_context(|| format!("calibrating {}", scores.label))?;
+        Ok(Self {
             label: scores.label.clone(),
             poses: if scores.estimates_pose {
                 Poses::Estimated
@@ -83,11 +129,17 @@ impl EvaluatedMeasure {
                     .filter(|s| s.theta_rad.is_none())
                     .count() as u64
             }),
-        }
+            calibration,
+        })
     }
 
-    /// FAB-MAP on every pair of its sequence.
-    pub fn from_fabmap(result: &FabmapResult, dataset: &Dataset) -> Self {
+    /// FAB-MAP on every pair of its sequence; its `p(L_j | Z_i)` is a
+    /// probability, so it is calibrated too.
+    pub fn from_fabmap(
+        result: &FabmapResult,
+        dataset: &Dataset,
+        config: &metrics::MetricsConfig,
+    ) -> Result<Self> {
         let homes = home_names(dataset);
         let home = |id: ImageId| {
             HomeId(
@@ -108,14 +160,24 @@ impl EvaluatedMeasure {
                 pose_correct: None,
             })
             .collect();
-        Self {
+        let places = result.pairs.iter().map(|p| {
+            let same_home = dataset.home_of(p.lo()) == dataset.home_of(p.hi());
+            let distance_m = dataset
+                .camera_pose(p.lo())
+                .distance_m(&dataset.camera_pose(p.hi()));
+            (same_home, distance_m)
+        });
+        let calibration = MeasureCalibration::of(&result.scores, places, config)
+            .context("calibrating FAB-MAP")?;
+        Ok(Self {
             label: "FAB-MAP".into(),
             poses: Poses::NotEstimated,
             pair_ids: result.pairs.clone(),
             pairs,
             columns: None,
             pairs_without_pose: None,
-        }
+            calibration: Some(calibration),
+        })
     }
 }
 
@@ -299,6 +361,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             label: m.label.clone(),
             metrics: evaluation.summary,
             pairs_without_pose: m.pairs_without_pose,
+            calibration: m.calibration.clone(),
         };
         if m.columns.is_none() {
             fabmap_summary = Some(summary);
@@ -374,6 +437,12 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
     }
     write_feature_histogram(out, dataset, inputs.features, inputs.homes, &mut page)?;
     write_realism_figure(out, inputs.realism, &mut page)?;
+    write_reliability_figure(
+        out,
+        inputs.evaluated,
+        config.evaluation.same_place_radius_m,
+        &mut page,
+    )?;
     super::pictures::write_dataset_pictures(
         out,
         inputs.prepared,
@@ -407,7 +476,11 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
     let mut json = serde_json::to_string_pretty(&summary)?;
     json.push('\n');
     dataset::write_atomic(&out.join("summary.json"), json.as_bytes())?;
-    let tables = tables::markdown(&summary, inputs.timings);
+    let tables = tables::markdown(
+        &summary,
+        inputs.timings,
+        config.evaluation.same_place_radius_m,
+    );
     dataset::write_atomic(&out.join("tables.md"), tables.as_bytes())?;
     let timings = serde_json::json!({
         "stages": inputs.log.records.iter().map(|r| serde_json::json!({
@@ -653,6 +726,59 @@ fn write_realism_figure(
         stem: "realism_by_distance".into(),
         has_svg: true,
         caption: title.into(),
+    });
+    Ok(())
+}
+
+/// The reliability diagrams against "same place" of every probabilistic
+/// measure: mean predicted probability against the observed frequency in
+/// the bins with at least [`tables::CALIBRATION_MIN_PAIRS`] pairs, with the
+/// diagonal of a calibrated measure.
+fn write_reliability_figure(
+    out: &Path,
+    evaluated: &[EvaluatedMeasure],
+    radius_m: f64,
+    page: &mut Vec<PageFigure>,
+) -> Result<()> {
+    let mut curves = vec![Curve {
+        label: "calibrated".into(),
+        points: vec![(0.0, 0.0), (1.0, 1.0)],
+    }];
+    curves.extend(evaluated.iter().filter_map(|m| {
+        let bins = &m.calibration.as_ref()?.same_place.bins;
+        let points = bins
+            .iter()
+            .filter(|b| b.pairs >= tables::CALIBRATION_MIN_PAIRS)
+            .filter_map(|b| Some((b.mean_predicted?, b.observed?)))
+            .collect();
+        Some(Curve {
+            label: m.label.clone(),
+            points,
+        })
+    }));
+    if curves.len() == 1 {
+        return Ok(());
+    }
+    let title = format!("Reliability against \"same place\" (same home, within {radius_m} m)");
+    figures::save(
+        &out.join("reliability_same_place"),
+        (760, 620),
+        &figures::LineFigure {
+            title: &title,
+            x_desc: "predicted probability (bin mean)",
+            y_desc: "observed frequency",
+            curves: &curves,
+            x_max: 1.0,
+            y_max: 1.0,
+        },
+    )?;
+    page.push(PageFigure {
+        stem: "reliability_same_place".into(),
+        has_svg: true,
+        caption: format!(
+            "{title}: bins of at least {} pairs",
+            tables::CALIBRATION_MIN_PAIRS
+        ),
     });
     Ok(())
 }

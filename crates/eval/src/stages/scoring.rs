@@ -70,6 +70,11 @@ pub trait PairMeasure: Sync {
     fn label(&self) -> String;
     /// Whether the measure estimates θ (for the pose-success evaluation).
     fn estimates_pose(&self) -> bool;
+    /// Whether the similarity is a probability, whose calibration the
+    /// report measures (the LUT posteriors; not `S_F` or `S_R`).
+    fn similarity_is_probability(&self) -> bool {
+        false
+    }
     /// A key over everything the measure's scores depend on besides the
     /// correspondences (its configuration, a trained table).
     fn key(&self) -> CacheKey;
@@ -169,6 +174,12 @@ pub struct LutMeasure {
     pub keypoint_bins: Vec<Vec<lut::KeypointBin>>,
     /// Which posterior is the similarity.
     pub posterior: LutPosterior,
+    /// The half-width of the rotation window of [`LutPosterior::RotationWindow`],
+    /// radians.
+    pub window_rad: f64,
+    /// The same-place model of [`LutPosterior::SamePlace`] and a key over
+    /// it.
+    pub same_place: Option<(lut::SamePlaceModel, CacheKey)>,
 }
 
 impl LutMeasure {
@@ -184,6 +195,8 @@ impl LutMeasure {
             table_key,
             keypoint_bins,
             posterior: LutPosterior::BestBin,
+            window_rad: std::f64::consts::PI / 16.0,
+            same_place: None,
         })
     }
 
@@ -206,16 +219,35 @@ impl LutMeasure {
 
 impl PairMeasure for LutMeasure {
     fn label(&self) -> String {
-        match self.posterior {
-            LutPosterior::BestBin => format!("LUT{}", self.table.n_bins()),
-            LutPosterior::BestRotation => format!("LUT{}-rot", self.table.n_bins()),
-        }
+        format!("LUT{}{}", self.table.n_bins(), self.posterior.suffix())
     }
     fn estimates_pose(&self) -> bool {
         true
     }
+    fn similarity_is_probability(&self) -> bool {
+        true
+    }
     fn key(&self) -> CacheKey {
-        CacheKey::new("measure-lut", 2, &self.posterior, &[&self.table_key])
+        match (self.posterior, &self.same_place) {
+            (LutPosterior::BestBin | LutPosterior::BestRotation, _) => {
+                CacheKey::new("measure-lut", 2, &self.posterior, &[&self.table_key])
+            }
+            (LutPosterior::RotationWindow, _) => CacheKey::new(
+                "measure-lut",
+                2,
+                &(self.posterior, self.window_rad),
+                &[&self.table_key],
+            ),
+            (LutPosterior::SamePlace, Some((_, model_key))) => CacheKey::new(
+                "measure-lut",
+                2,
+                &self.posterior,
+                &[&self.table_key, model_key],
+            ),
+            (LutPosterior::SamePlace, None) => {
+                unreachable!("a same-place measure is built with its model")
+            }
+        }
     }
     fn score(&self, input: &PairInput<'_>) -> PairScore {
         thread_local! {
@@ -245,6 +277,36 @@ impl PairMeasure for LutMeasure {
                         rank_score: score.log_odds,
                         similarity: score.similarity,
                         theta_rad: Some(score.theta_rad),
+                    }
+                }
+                LutPosterior::RotationWindow => {
+                    let score = self
+                        .table
+                        .score_window_into(binned, self.window_rad, scratch)
+                        .expect("the window was validated with the configuration");
+                    PairScore {
+                        rank_score: score.log_odds,
+                        similarity: score.similarity,
+                        theta_rad: Some(score.theta_rad),
+                    }
+                }
+                LutPosterior::SamePlace => {
+                    let (model, _) = self
+                        .same_place
+                        .as_ref()
+                        .expect("a same-place measure is built with its model");
+                    let pose = self
+                        .table
+                        .score_into(binned, scratch)
+                        .expect("bins made by the table's own binning are in range");
+                    let (features_i, features_j) = input.feature_counts();
+                    let score = model
+                        .score(&pose, binned, features_i, features_j)
+                        .expect("the model was trained for the table's binning");
+                    PairScore {
+                        rank_score: score.log_odds,
+                        similarity: score.probability,
+                        theta_rad: Some(pose.pose.theta_rad),
                     }
                 }
             }
@@ -320,6 +382,8 @@ pub struct MeasureScores {
     pub label: String,
     /// Whether it estimates θ.
     pub estimates_pose: bool,
+    /// Whether its similarity is a probability.
+    pub similarity_is_probability: bool,
     /// One score per evaluation pair, in pair-list order.
     pub scores: Vec<PairScore>,
 }
@@ -415,6 +479,7 @@ pub fn score_all(
     Ok(MeasureScores {
         label,
         estimates_pose: measure.estimates_pose(),
+        similarity_is_probability: measure.similarity_is_probability(),
         scores,
     })
 }

@@ -11,16 +11,18 @@ use crate::cache::{Blob, Cache, CacheKey, read_blob, write_blob};
 use crate::config::RansacSection;
 use crate::progress;
 use crate::stages::features_stage::ImageFeatures;
-use crate::stages::scoring::{LutMeasure, PairInput, bin_keypoints, matches_of, pair_truth};
+use crate::stages::scoring::{
+    LutMeasure, PairInput, PairTruth, bin_keypoints, matches_of, pair_truth,
+};
 use crate::stages::{Provenance, StageLog};
 
 /// Format version of the cached tables and sweeps (2: the `lut` crate's
 /// 8-bit table, its file format 2).
 const TRAINING_VERSION: u32 = 2;
 
-/// Pairs per parallel training chunk; the result does not depend on it
-/// (integer counts), only the memory: one N³ count table per chunk in flight.
-const TRAINING_CHUNK: usize = 4096;
+/// Version of the same-place training (its samples, fit and held-out
+/// weights); its scores are keyed by the model's content.
+const SAME_PLACE_VERSION: u32 = 1;
 
 /// What the training stages read: the training run's matches and features.
 pub struct TrainingData<'a> {
@@ -91,60 +93,335 @@ fn train(
     training_hash: lut::TrainingSetHash,
     stage: &str,
 ) -> Result<lut::LutTable> {
-    let binning = lut::LutBinning::new(config)?;
-    let keypoint_bins = bin_keypoints(&binning, features)?;
-    let pairs = store.pairs();
-    let truth = pair_truth(dataset, pairs);
-    let bar = progress::bar(stage, pairs.len() as u64, "pairs");
-    let chunks: Vec<lut::LutTrainer> = (0..pairs.len())
-        .collect::<Vec<_>>()
-        .par_chunks(TRAINING_CHUNK)
-        .map(|chunk| -> Result<lut::LutTrainer> {
-            let mut trainer = lut::LutTrainer::new(config)?;
-            let (mut forward, mut backward) = (Vec::new(), Vec::new());
-            for &k in chunk {
-                bar.inc(1);
-                if truth[k].baseline_m < config.min_baseline_m {
-                    continue;
-                }
-                let matches = matches_of(store, k)?;
-                let (lo, hi) = (pairs[k].lo().index(), pairs[k].hi().index());
-                forward.clear();
-                backward.clear();
-                for m in &matches {
-                    let (bi, bj) = (
-                        &keypoint_bins[lo][m.i as usize],
-                        &keypoint_bins[hi][m.j as usize],
-                    );
-                    forward.push(binning.correspondence(bi, bj));
-                    backward.push(binning.correspondence(bj, bi));
-                }
-                // Both orders of the pair (SPEC §4.3: every ordered pair).
-                let (pose_lo, pose_hi) = (
-                    dataset.camera_pose(pairs[k].lo()),
-                    dataset.camera_pose(pairs[k].hi()),
-                );
-                trainer.add_pair(
-                    &forward,
-                    dataset::RelativePose::from_world(&pose_lo, &pose_hi),
-                )?;
-                trainer.add_pair(
-                    &backward,
-                    dataset::RelativePose::from_world(&pose_hi, &pose_lo),
-                )?;
+    let pass = TrainingPass::new(lut::LutBinning::new(config)?, dataset, store, features)?;
+    let empty = lut::LutTrainer::new(config)?;
+    let total = pass.fold(
+        stage,
+        || empty.clone(),
+        |trainer, pair| add_lut_pair(trainer, pair, config.min_baseline_m),
+        |total, trainer| Ok(total.merge(trainer)?),
+    )?;
+    Ok(total.finish(training_hash))
+}
+
+/// One training pair as the trainers see it: its ground truth, its
+/// correspondences binned in both orders (i to j, j to i) and its images'
+/// feature counts.
+struct BinnedTrainingPair<'a> {
+    /// Its index in the store.
+    index: usize,
+    truth: PairTruth,
+    /// The world poses of its two cameras, `(lo, hi)`.
+    cameras: (dataset::WorldPose, dataset::WorldPose),
+    forward: &'a [lut::BinnedCorrespondence],
+    backward: &'a [lut::BinnedCorrespondence],
+    features: (usize, usize),
+}
+
+/// What every training pass needs: the binned keypoints and the pairs'
+/// ground truth.
+struct TrainingPass<'a> {
+    dataset: &'a Dataset,
+    binning: lut::LutBinning,
+    keypoint_bins: Vec<Vec<lut::KeypointBin>>,
+    truth: Vec<PairTruth>,
+    store: &'a CorrespondenceStore,
+    features: &'a ImageFeatures,
+}
+
+impl<'a> TrainingPass<'a> {
+    fn new(
+        binning: lut::LutBinning,
+        dataset: &'a Dataset,
+        store: &'a CorrespondenceStore,
+        features: &'a ImageFeatures,
+    ) -> Result<Self> {
+        Ok(Self {
+            dataset,
+            binning,
+            keypoint_bins: bin_keypoints(&binning, features)?,
+            truth: pair_truth(dataset, store.pairs()),
+            store,
+            features,
+        })
+    }
+
+    /// Calls `visit` with training pair `k`, its correspondences binned
+    /// into the two reused buffers.
+    fn with_pair<R>(
+        &self,
+        k: usize,
+        buffers: &mut (Vec<lut::BinnedCorrespondence>, Vec<lut::BinnedCorrespondence>),
+        visit: impl FnOnce(&BinnedTrainingPair<'_>) -> Result<R>,
+    ) -> Result<R> {
+        let pair = self.store.pairs()[k];
+        let matches = matches_of(self.store, k)?;
+        let (lo, hi) = (pair.lo().index(), pair.hi().index());
+        let (forward, backward) = buffers;
+        forward.clear();
+        backward.clear();
+        for m in &matches {
+            let (bi, bj) = (
+                &self.keypoint_bins[lo][m.i as usize],
+                &self.keypoint_bins[hi][m.j as usize],
+            );
+            forward.push(self.binning.correspondence(bi, bj));
+            backward.push(self.binning.correspondence(bj, bi));
+        }
+        visit(&BinnedTrainingPair {
+            index: k,
+            truth: self.truth[k],
+            cameras: (
+                self.dataset.camera_pose(pair.lo()),
+                self.dataset.camera_pose(pair.hi()),
+            ),
+            forward,
+            backward,
+            features: (
+                self.features.per_image[lo].len(),
+                self.features.per_image[hi].len(),
+            ),
+        })
+    }
+
+    /// Folds every training pair into a trainer, in parallel: one trainer
+    /// per worker, merged as rayon pairs them. `merge` must not depend on
+    /// the order (the trainers count integers), so neither does the
+    /// result, and memory stays at a few trainers whatever the pair count.
+    fn fold<T: Send>(
+        &self,
+        stage: &str,
+        empty: impl Fn() -> T + Sync + Send,
+        add: impl Fn(&mut T, &BinnedTrainingPair<'_>) -> Result<()> + Sync + Send,
+        merge: impl Fn(&mut T, T) -> Result<()> + Sync + Send,
+    ) -> Result<T> {
+        let bar = progress::bar(stage, self.truth.len() as u64, "pairs");
+        let total = (0..self.truth.len())
+            .into_par_iter()
+            .try_fold(
+                || (empty(), (Vec::new(), Vec::new())),
+                |(mut trainer, mut buffers), k| -> Result<_> {
+                    bar.inc(1);
+                    self.with_pair(k, &mut buffers, |pair| add(&mut trainer, pair))?;
+                    Ok((trainer, buffers))
+                },
+            )
+            .map(|folded| folded.map(|(trainer, _)| trainer))
+            .try_reduce(&empty, |mut a, b| {
+                merge(&mut a, b)?;
+                Ok(a)
+            })?;
+        bar.finish_and_clear();
+        Ok(total)
+    }
+}
+
+/// Trains (or loads) the same-place model of `LUT<N>-same` for a LUT
+/// measure's table on the training pairs: a pair is the same place when
+/// its cameras are within `places.same_place_radius_m`, another place from
+/// `places.other_place_radius_m` on (the training run is one home; those
+/// pairs teach the chance-match model), and left out in between. The weights
+/// of its two likelihood ratios are then fitted on held-out pairs
+/// (`cross_fitted_weights`).
+pub fn train_same_place(
+    lut: &LutMeasure,
+    places: &metrics::MetricsConfig,
+    chance_alpha: f64,
+    data: &TrainingData<'_>,
+    log: &mut StageLog,
+) -> Result<(lut::SamePlaceModel, CacheKey)> {
+    let TrainingData {
+        dataset,
+        store,
+        store_key,
+        features,
+        cache,
+    } = *data;
+    let started = log.start();
+    let stage = format!("LUT{} same-place training", lut.table.n_bins());
+    let key = CacheKey::new(
+        "same-place",
+        SAME_PLACE_VERSION,
+        &(
+            places.same_place_radius_m,
+            places.other_place_radius_m,
+            chance_alpha,
+        ),
+        &[&lut.table_key, store_key],
+    );
+    let path = cache.entry_dir("same-place", &key)?.join("model.json");
+    match read_blob(&path)? {
+        Blob::Valid(bytes) => match serde_json::from_slice::<lut::SamePlaceModel>(&bytes) {
+            Ok(model) if model.n_bins() == lut.table.n_bins() => {
+                log.finish(&stage, started, Provenance::FromCache);
+                return Ok((model, CacheKey::of_bytes(&bytes)));
             }
-            Ok(trainer)
+            _ => eprintln!(
+                "warning: retraining, the cached model {} is unusable",
+                path.display()
+            ),
+        },
+        Blob::Corrupt(why) => eprintln!(
+            "warning: retraining, the cached model {} is damaged ({why})",
+            path.display()
+        ),
+        Blob::Missing => {}
+    }
+    let pass = TrainingPass::new(lut.table.binning(), dataset, store, features)?;
+    let context = || format!("{stage} on {} training pairs", store.pairs().len());
+    let model = pass
+        .fold(
+            &stage,
+            || lut::SamePlaceTrainer::new(&pass.binning),
+            |trainer, pair| add_same_place_pair(trainer, pair, places),
+            |total, trainer| {
+                total.merge(&trainer);
+                Ok(())
+            },
+        )?
+        .finish(chance_alpha)
+        .with_context(context)?;
+    let weights = cross_fitted_weights(&pass, lut.table.header(), &model, places, chance_alpha)
+        .with_context(context)?;
+    let model = model.with_weights(weights);
+    let bytes = serde_json::to_vec(&model)?;
+    write_blob(&path, &bytes)?;
+    log.finish(&stage, started, Provenance::Computed);
+    // The scores depend on the model's content, not on how it was made.
+    Ok((model, CacheKey::of_bytes(&bytes)))
+}
+
+/// Adds a pair to a same-place trainer, unless it lies between the two
+/// radii (`MetricsConfig::same_place`; the training run is one home).
+fn add_same_place_pair(
+    trainer: &mut lut::SamePlaceTrainer,
+    pair: &BinnedTrainingPair<'_>,
+    places: &metrics::MetricsConfig,
+) -> Result<()> {
+    let Some(same_place) = places.same_place(true, pair.truth.baseline_m) else {
+        return Ok(());
+    };
+    let (features_i, features_j) = pair.features;
+    Ok(trainer.add_pair(
+        pair.forward,
+        pair.backward,
+        features_i,
+        features_j,
+        same_place,
+    )?)
+}
+
+/// Adds both orders of a pair to a LUT trainer at its ground-truth pose,
+/// unless its baseline is below the table's cut (SPEC §4.3: every ordered
+/// pair).
+fn add_lut_pair(
+    trainer: &mut lut::LutTrainer,
+    pair: &BinnedTrainingPair<'_>,
+    min_baseline_m: f64,
+) -> Result<()> {
+    if pair.truth.baseline_m < min_baseline_m {
+        return Ok(());
+    }
+    let (lo, hi) = &pair.cameras;
+    trainer.add_pair(pair.forward, dataset::RelativePose::from_world(lo, hi))?;
+    trainer.add_pair(pair.backward, dataset::RelativePose::from_world(hi, lo))?;
+    Ok(())
+}
+
+/// The weights of the same-place model's two likelihood ratios, fitted
+/// where the model has not seen the pairs: the training run's images are
+/// split in two halves along the run; a LUT and a same-place model trained
+/// on the pairs within one half score the pairs within the other, and
+/// [`lut::fit_weights`] fits the weights on those held-out scores (pairs
+/// across the halves are not used). A model scored on its own training
+/// pairs would look more certain than it is: the LUT has seen their
+/// correspondences.
+fn cross_fitted_weights(
+    pass: &TrainingPass<'_>,
+    header: &lut::LutHeader,
+    model: &lut::SamePlaceModel,
+    places: &metrics::MetricsConfig,
+    chance_alpha: f64,
+) -> Result<(f64, f64)> {
+    let config = header.config();
+    let pairs = pass.store.pairs();
+    let mut images: Vec<usize> = pairs
+        .iter()
+        .flat_map(|p| [p.lo().index(), p.hi().index()])
+        .collect();
+    images.sort_unstable();
+    images.dedup();
+    let split = images[images.len() / 2];
+    let half = |k: usize| -> Option<usize> {
+        let (lo, hi) = (pairs[k].lo().index(), pairs[k].hi().index());
+        match (lo < split, hi < split) {
+            (true, true) => Some(0),
+            (false, false) => Some(1),
+            _ => None,
+        }
+    };
+    type Half = (lut::LutTrainer, lut::SamePlaceTrainer);
+    let empty_lut = lut::LutTrainer::new(&config)?;
+    let empty = || -> [Half; 2] {
+        std::array::from_fn(|_| (empty_lut.clone(), lut::SamePlaceTrainer::new(&pass.binning)))
+    };
+    let trained = pass.fold(
+        "same-place weights (training the halves)",
+        empty,
+        |halves, pair| {
+            if let Some(h) = half(pair.index) {
+                add_lut_pair(&mut halves[h].0, pair, config.min_baseline_m)?;
+                add_same_place_pair(&mut halves[h].1, pair, places)?;
+            }
+            Ok(())
+        },
+        |total, other| {
+            for (mine, theirs) in total.iter_mut().zip(other) {
+                mine.0.merge(theirs.0)?;
+                mine.1.merge(&theirs.1);
+            }
+            Ok(())
+        },
+    )?;
+    let models: Vec<(lut::LutTable, lut::SamePlaceModel)> = trained
+        .into_iter()
+        .map(|(table, same_place)| -> Result<_> {
+            Ok((
+                table.finish(header.training_hash),
+                same_place.finish(chance_alpha)?,
+            ))
         })
         .collect::<Result<_>>()?;
+    let bar = progress::bar("same-place weights (held-out pairs)", pairs.len() as u64, "pairs");
+    let held_out: Vec<lut::HeldOutPair> = (0..pairs.len())
+        .into_par_iter()
+        .map_init(
+            || ((Vec::new(), Vec::new()), lut::LutScratch::default()),
+            |(buffers, scratch), k| -> Result<Option<lut::HeldOutPair>> {
+                bar.inc(1);
+                let (Some(h), Some(label)) =
+                    (half(k), places.same_place(true, pass.truth[k].baseline_m))
+                else {
+                    return Ok(None);
+                };
+                // The models of the other half.
+                let (table, same_place) = &models[1 - h];
+                pass.with_pair(k, buffers, |pair| {
+                    let pose = table.score_into(pair.forward, scratch)?;
+                    let (features_i, features_j) = pair.features;
+                    let score = same_place.score(&pose, pair.forward, features_i, features_j)?;
+                    Ok(Some(lut::HeldOutPair {
+                        log_count_ratio: score.log_count_ratio,
+                        log_bayes_factor: score.log_bayes_factor,
+                        same_place: label,
+                    }))
+                })
+            },
+        )
+        .filter_map(Result::transpose)
+        .collect::<Result<_>>()?;
     bar.finish_and_clear();
-    let mut chunks = chunks.into_iter();
-    let mut total = chunks
-        .next()
-        .map_or_else(|| lut::LutTrainer::new(config), Ok)?;
-    for trainer in chunks {
-        total.merge(trainer)?;
-    }
-    Ok(total.finish(training_hash))
+    Ok(lut::fit_weights(&held_out, model.log_prior_odds)?)
 }
 
 /// The threshold sweep's result as stored in the cache and the summary.
