@@ -130,8 +130,8 @@ impl BetaBinomial {
     /// precision `a + b` (each in turn, by golden sections, until neither
     /// moves). Fails with fewer than two samples or when every sample is
     /// all-or-nothing in the same way (no finite maximum).
-    pub fn fit(samples: &MatchCountSamples) -> Result<Self, LutError> {
-        let total: u64 = samples.by_count.values().sum();
+    pub fn fit(samples: &BTreeMap<(u64, u64), u64>) -> Result<Self, LutError> {
+        let total: u64 = samples.values().sum();
         if total < 2 {
             return Err(LutError::TooFewSamples {
                 what: "match-count samples",
@@ -143,7 +143,7 @@ impl BetaBinomial {
         let mut successes: BTreeMap<u64, u64> = BTreeMap::new();
         let mut failures: BTreeMap<u64, u64> = BTreeMap::new();
         let mut trials: BTreeMap<u64, u64> = BTreeMap::new();
-        for (&(k, m), &w) in &samples.by_count {
+        for (&(k, m), &w) in samples {
             *successes.entry(k).or_default() += w;
             *failures.entry(m - k).or_default() += w;
             *trials.entry(m).or_default() += w;
@@ -175,7 +175,6 @@ impl BetaBinomial {
         };
         let pooled: f64 = {
             let (k, m) = samples
-                .by_count
                 .iter()
                 .fold((0.0, 0.0), |(k, m), (&(ki, mi), &w)| {
                     (k + (ki * w) as f64, m + (mi * w) as f64)
@@ -222,11 +221,25 @@ fn golden_section_max(f: impl Fn(f64) -> f64, lo: f64, hi: f64) -> f64 {
     0.5 * (lo + hi)
 }
 
-/// Match counts of training pairs, `(K, m) → pairs`, for
-/// [`BetaBinomial::fit`]; mergeable and order-free.
+/// Upper edges of the half-octave bins of a feature count; the last bin is
+/// open.
+const FEATURE_BIN_EDGES: [usize; 9] = [32, 45, 64, 91, 128, 181, 256, 362, 512];
+
+/// Bins per feature count.
+const FEATURE_BINS: usize = FEATURE_BIN_EDGES.len() + 1;
+
+/// The cell of a pair by the bins of its smaller and larger feature count,
+/// `lo · FEATURE_BINS + hi`.
+fn count_cell(features_i: usize, features_j: usize) -> usize {
+    let bin = |n: usize| FEATURE_BIN_EDGES.partition_point(|&edge| edge <= n);
+    bin(features_i.min(features_j)) * FEATURE_BINS + bin(features_i.max(features_j))
+}
+
+/// Match counts of training pairs by feature-count cell, `(K, m) → pairs`
+/// with `m = min(F_i, F_j)`; mergeable and order-free.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct MatchCountSamples {
-    by_count: BTreeMap<(u64, u64), u64>,
+    cells: BTreeMap<usize, BTreeMap<(u64, u64), u64>>,
 }
 
 impl MatchCountSamples {
@@ -235,21 +248,77 @@ impl MatchCountSamples {
     pub fn add(&mut self, matches: usize, features_i: usize, features_j: usize) {
         let m = features_i.min(features_j) as u64;
         let k = (matches as u64).min(m);
-        *self.by_count.entry((k, m)).or_default() += 1;
+        let cell = self.cells.entry(count_cell(features_i, features_j));
+        *cell.or_default().entry((k, m)).or_default() += 1;
     }
 
     /// Adds another set's samples.
     pub fn merge(&mut self, other: &MatchCountSamples) {
-        for (&key, &w) in &other.by_count {
-            *self.by_count.entry(key).or_default() += w;
+        for (&cell, counts) in &other.cells {
+            let mine = self.cells.entry(cell).or_default();
+            for (&key, &w) in counts {
+                *mine.entry(key).or_default() += w;
+            }
         }
     }
 
     /// Pairs added so far.
     pub fn pairs(&self) -> u64 {
-        self.by_count.values().sum()
+        self.cells.values().flat_map(|c| c.values()).sum()
     }
 }
+
+/// The law of the match count `K | F_i, F_j`: a Beta-binomial over `m =
+/// min(F_i, F_j)` trials for each cell of the two feature counts'
+/// half-octave bins. Chance matches are not a fixed share of the smaller
+/// image's features: an image with few features finds proportionally more
+/// of them in a rich one, so one law for all pairs would read a poor
+/// image's chance matches as evidence. Cells with too few training pairs
+/// have no law: the training run cannot say how counts behave there.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MatchCountModel {
+    /// Per cell `lo · FEATURE_BINS + hi`, its law, if the cell had enough
+    /// training pairs.
+    laws: Vec<Option<BetaBinomial>>,
+    /// Per cell, the training pairs it was fitted on (0 where it has no law).
+    pub pairs: Vec<u64>,
+}
+
+impl MatchCountModel {
+    /// Fits every cell with at least `min_pairs` pairs. Fails if no cell
+    /// can be fitted.
+    pub fn fit(samples: &MatchCountSamples, min_pairs: u64) -> Result<Self, LutError> {
+        let mut laws: Vec<Option<BetaBinomial>> = vec![None; FEATURE_BINS * FEATURE_BINS];
+        let mut pairs = vec![0; FEATURE_BINS * FEATURE_BINS];
+        for (&cell, counts) in &samples.cells {
+            let total: u64 = counts.values().sum();
+            if total >= min_pairs
+                && let Ok(law) = BetaBinomial::fit(counts)
+            {
+                laws[cell] = Some(law);
+                pairs[cell] = total;
+            }
+        }
+        if laws.iter().all(Option::is_none) {
+            return Err(LutError::TooFewSamples {
+                what: "pairs in every feature-count cell, fewer than needed in any",
+                count: samples.pairs(),
+            });
+        }
+        Ok(Self { laws, pairs })
+    }
+
+    /// `ln P(K = matches | F_i, F_j)`, or `None` where the cell has no law.
+    pub fn log_pmf(&self, matches: usize, features_i: usize, features_j: usize) -> Option<f64> {
+        let m = features_i.min(features_j) as u64;
+        let law = self.laws[count_cell(features_i, features_j)]?;
+        Some(law.log_pmf((matches as u64).min(m), m))
+    }
+}
+
+/// Cells of the match-count law with fewer training pairs than this have
+/// no law.
+pub const MIN_PAIRS_PER_COUNT_CELL: u64 = 200;
 
 /// What the same-place model learns on the training run.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -312,10 +381,10 @@ impl SamePlaceTrainer {
         Ok(SamePlaceModel {
             n_bins: chance.n_bins,
             chance_log_pmf: chance.log_pmf(alpha),
-            same_counts: BetaBinomial::fit(&self.same_counts)?,
-            other_counts: BetaBinomial::fit(&self.other_counts)?,
+            same_counts: MatchCountModel::fit(&self.same_counts, MIN_PAIRS_PER_COUNT_CELL)?,
+            other_counts: MatchCountModel::fit(&self.other_counts, MIN_PAIRS_PER_COUNT_CELL)?,
             log_prior_odds: (same as f64 / other as f64).ln(),
-            weights: (1.0, 1.0),
+            fit: None,
             same_pairs: same,
             other_pairs: other,
             chance_correspondences: chance.correspondences,
@@ -330,17 +399,18 @@ pub struct SamePlaceModel {
     n_bins: u16,
     /// `ln p0` per correspondence cell `D · N + Z`.
     chance_log_pmf: Vec<f64>,
-    /// `K | m` under H1.
-    pub same_counts: BetaBinomial,
-    /// `K | m` under H0.
-    pub other_counts: BetaBinomial,
+    /// `K | F_i, F_j` under H1.
+    pub same_counts: MatchCountModel,
+    /// `K | F_i, F_j` under H0.
+    pub other_counts: MatchCountModel,
     /// `ln P(H1) / P(H0)`.
     pub log_prior_odds: f64,
-    /// The weight of the two likelihood ratios, `(w_count, w_evidence)`:
-    /// 1 for the plain product of independent terms, below 1 where the
-    /// correspondences (or the count) carry less independent evidence than
-    /// the model assumes ([`SamePlaceModel::with_weights`]).
-    pub weights: (f64, f64),
+    /// The held-out calibration of the two likelihood ratios: their
+    /// weights (1 for the plain product of independent terms, below 1
+    /// where the correspondences or the count carry less independent
+    /// evidence than the model assumes) and the bias added to the prior
+    /// ([`SamePlaceModel::with_fit`]); `None` for the plain model.
+    pub fit: Option<HeldOutFit>,
     /// Same-place training pairs.
     pub same_pairs: u64,
     /// Other training pairs.
@@ -354,22 +424,28 @@ pub struct SamePlaceModel {
 pub struct SamePlaceScore {
     /// `P(H1 | ξ, K, m)`.
     pub probability: f64,
-    /// Its logit, `prior + w_count · count + w_evidence · bayes_factor` of
-    /// the terms below and the model's weights: ranks without saturating.
+    /// Its logit, `prior + bias + w_count · count + w_evidence ·
+    /// bayes_factor` of the terms below and the model's held-out fit (the
+    /// plain sum without one): ranks without saturating.
     pub log_odds: f64,
     /// `ln P(H1) / P(H0)`.
     pub log_prior_odds: f64,
-    /// `ln p(K | m, H1) / p(K | m, H0)`.
+    /// `ln p(K | F_i, F_j, H1) / p(K | F_i, F_j, H0)`, 0 where the training
+    /// run had too few pairs with such feature counts.
     pub log_count_ratio: f64,
     /// `ln p(ξ | K, H1) / p(ξ | K, H0)`.
     pub log_bayes_factor: f64,
 }
 
 impl SamePlaceModel {
-    /// The model with the two likelihood ratios weighted by `(w_count,
-    /// w_evidence)`, e.g. from [`fit_weights`] on held-out pairs.
-    pub fn with_weights(self, weights: (f64, f64)) -> Self {
-        Self { weights, ..self }
+    /// The model calibrated by a fit on held-out pairs ([`fit_weights`]):
+    /// `logit P = prior + bias + w_count · count + w_evidence ·
+    /// bayes_factor`.
+    pub fn with_fit(self, fit: HeldOutFit) -> Self {
+        Self {
+            fit: Some(fit),
+            ..self
+        }
     }
 
     /// N of the binning the model was trained for.
@@ -403,13 +479,21 @@ impl SamePlaceModel {
         features_i: usize,
         features_j: usize,
     ) -> Result<SamePlaceScore, LutError> {
-        let m = features_i.min(features_j) as u64;
-        let k = (correspondences.len() as u64).min(m);
-        let log_count_ratio = self.same_counts.log_pmf(k, m) - self.other_counts.log_pmf(k, m);
+        // Where either law is unknown, the count is no evidence either way.
+        let k = correspondences.len();
+        let log_count_ratio = self
+            .same_counts
+            .log_pmf(k, features_i, features_j)
+            .zip(self.other_counts.log_pmf(k, features_i, features_j))
+            .map_or(0.0, |(same, other)| same - other);
         let log_bayes_factor = lut.log_evidence - self.chance_log_likelihood(correspondences)?;
-        let (w_count, w_evidence) = self.weights;
-        let log_odds =
-            self.log_prior_odds + w_count * log_count_ratio + w_evidence * log_bayes_factor;
+        let (bias, w_count, w_evidence) = self
+            .fit
+            .map_or((0.0, 1.0, 1.0), |f| (f.bias(), f.count_weight, f.evidence_weight));
+        let log_odds = self.log_prior_odds
+            + bias
+            + w_count * log_count_ratio
+            + w_evidence * log_bayes_factor;
         Ok(SamePlaceScore {
             probability: 1.0 / (1.0 + (-log_odds).exp()),
             log_odds,
@@ -433,11 +517,33 @@ pub struct HeldOutPair {
     pub same_place: bool,
 }
 
-/// The weights `(w_count, w_evidence)` that maximise the likelihood of the
-/// held-out pairs' labels under `logit P = log_prior_odds + w_count · count
-/// + w_evidence · bayes_factor` (a logistic regression with the prior as a
-/// fixed offset; concave, so a damped Newton's method finds its maximum). Fails without pairs of both kinds.
-pub fn fit_weights(held_out: &[HeldOutPair], log_prior_odds: f64) -> Result<(f64, f64), LutError> {
+/// A logistic calibration of the two likelihood ratios, fitted on held-out
+/// pairs ([`fit_weights`]).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct HeldOutFit {
+    /// The fitted intercept `b`.
+    pub intercept: f64,
+    /// `ln` of the held-out pairs' own odds of the same place.
+    pub held_out_log_odds: f64,
+    /// `w_count`.
+    pub count_weight: f64,
+    /// `w_evidence`.
+    pub evidence_weight: f64,
+}
+
+impl HeldOutFit {
+    /// What the intercept adds to a prior: `b` minus the held-out pairs'
+    /// own log-odds, so that a prior other than theirs can be used.
+    pub fn bias(&self) -> f64 {
+        self.intercept - self.held_out_log_odds
+    }
+}
+
+/// The logistic regression `logit P = b + w_count · count + w_evidence ·
+/// bayes_factor` of held-out pairs' labels, by maximum likelihood (concave:
+/// a damped Newton's method from `b` = the pairs' log-odds, no weight).
+/// Fails without pairs of both kinds.
+pub fn fit_weights(held_out: &[HeldOutPair]) -> Result<HeldOutFit, LutError> {
     let same = held_out.iter().filter(|p| p.same_place).count() as u64;
     let other = held_out.len() as u64 - same;
     if same == 0 || other == 0 {
@@ -446,63 +552,89 @@ pub fn fit_weights(held_out: &[HeldOutPair], log_prior_odds: f64) -> Result<(f64
             count: same.min(other),
         });
     }
-    let features = |p: &HeldOutPair| [p.log_count_ratio, p.log_bayes_factor];
-    let log_likelihood = |w: [f64; 2]| -> f64 {
+    let held_out_log_odds = (same as f64 / other as f64).ln();
+    let features = |p: &HeldOutPair| [1.0, p.log_count_ratio, p.log_bayes_factor];
+    let logit = |w: &[f64; 3], x: &[f64; 3]| w[0] * x[0] + w[1] * x[1] + w[2] * x[2];
+    let log_likelihood = |w: &[f64; 3]| -> f64 {
         held_out
             .iter()
             .map(|p| {
-                let x = features(p);
-                let z = log_prior_odds + w[0] * x[0] + w[1] * x[1];
+                let z = logit(w, &features(p));
                 // ln σ(±z) = −softplus(∓z).
                 -crate::vote::softplus(if p.same_place { -z } else { z })
             })
             .sum()
     };
-    // Newton's method from the prior alone, each step halved until the
-    // likelihood rises (a full step can overshoot where σ saturates).
-    let mut w = [0.0f64; 2];
-    let mut current = log_likelihood(w);
+    // Each Newton step halved until the likelihood rises (a full step can
+    // overshoot where σ saturates).
+    let mut w = [held_out_log_odds, 0.0, 0.0];
+    let mut current = log_likelihood(&w);
     for _ in 0..200 {
-        let (mut gradient, mut hessian) = ([0.0f64; 2], [[0.0f64; 2]; 2]);
+        let mut gradient = [0.0f64; 3];
+        let mut hessian = [[0.0f64; 3]; 3];
         for p in held_out {
             let x = features(p);
-            let z = log_prior_odds + w[0] * x[0] + w[1] * x[1];
-            let probability = 1.0 / (1.0 + (-z).exp());
+            let probability = 1.0 / (1.0 + (-logit(&w, &x)).exp());
             let residual = f64::from(u8::from(p.same_place)) - probability;
             let curvature = probability * (1.0 - probability);
-            for a in 0..2 {
+            for a in 0..3 {
                 gradient[a] += residual * x[a];
-                for b in 0..2 {
+                for b in 0..3 {
                     hessian[a][b] += curvature * x[a] * x[b];
                 }
             }
         }
-        // Solve H Δ = g (H the negated Hessian), with a tiny ridge so that a
-        // degenerate term cannot make it singular.
-        let ridge = 1e-9 * (hessian[0][0] + hessian[1][1]) + 1e-12;
-        let (h00, h01, h11) = (hessian[0][0] + ridge, hessian[0][1], hessian[1][1] + ridge);
-        let determinant = h00 * h11 - h01 * h01;
-        let mut step = [
-            (h11 * gradient[0] - h01 * gradient[1]) / determinant,
-            (h00 * gradient[1] - h01 * gradient[0]) / determinant,
-        ];
+        // A tiny ridge keeps a degenerate term from making H singular.
+        let ridge = 1e-9 * (hessian[0][0] + hessian[1][1] + hessian[2][2]) + 1e-12;
+        for (a, row) in hessian.iter_mut().enumerate() {
+            row[a] += ridge;
+        }
+        let Some(mut step) = solve3(&hessian, &gradient) else {
+            break;
+        };
         let mut improved = false;
         for _ in 0..60 {
-            let candidate = [w[0] + step[0], w[1] + step[1]];
-            let value = log_likelihood(candidate);
+            let candidate = [w[0] + step[0], w[1] + step[1], w[2] + step[2]];
+            let value = log_likelihood(&candidate);
             if value >= current {
                 w = candidate;
                 current = value;
                 improved = true;
                 break;
             }
-            step = [step[0] / 2.0, step[1] / 2.0];
+            step = step.map(|s| s / 2.0);
         }
-        if !improved || step[0].abs().max(step[1].abs()) < 1e-10 {
+        if !improved || step.iter().all(|s| s.abs() < 1e-10) {
             break;
         }
     }
-    Ok((w[0], w[1]))
+    Ok(HeldOutFit {
+        intercept: w[0],
+        held_out_log_odds,
+        count_weight: w[1],
+        evidence_weight: w[2],
+    })
+}
+
+/// `x` with `m x = v` by Cramer's rule; `None` if `m` is singular.
+fn solve3(m: &[[f64; 3]; 3], v: &[f64; 3]) -> Option<[f64; 3]> {
+    let det = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(m);
+    if d == 0.0 || !d.is_finite() {
+        return None;
+    }
+    let column = |c: usize| {
+        let mut replaced = *m;
+        for (row, &value) in replaced.iter_mut().zip(v) {
+            row[c] = value;
+        }
+        det(&replaced) / d
+    };
+    Some([column(0), column(1), column(2)])
 }
 
 #[cfg(test)]
@@ -532,12 +664,12 @@ mod tests {
     fn fit_recovers_the_law_it_was_drawn_from() {
         let mut rng = Pcg64::seed_from_u64(41);
         let truth = Beta::new(2.0, 30.0).expect("valid");
-        let mut samples = MatchCountSamples::default();
+        let mut samples: BTreeMap<(u64, u64), u64> = BTreeMap::new();
         for _ in 0..20_000 {
             let m: u64 = rng.random_range(50..400);
             let p = truth.sample(&mut rng);
             let k = Binomial::new(m, p).expect("valid").sample(&mut rng);
-            samples.add(k as usize, m as usize, m as usize + 7);
+            *samples.entry((k, m)).or_default() += 1;
         }
         let fitted = BetaBinomial::fit(&samples).expect("enough samples");
         let mean = fitted.a / (fitted.a + fitted.b);
@@ -546,7 +678,6 @@ mod tests {
         // The maximum: nudging either parameter lowers the likelihood.
         let log_likelihood = |law: BetaBinomial| -> f64 {
             samples
-                .by_count
                 .iter()
                 .map(|(&(k, m), &w)| w as f64 * law.log_pmf(k, m))
                 .sum()
@@ -563,17 +694,17 @@ mod tests {
 
     #[test]
     fn fit_refuses_what_has_no_maximum() {
-        let mut none_match = MatchCountSamples::default();
-        none_match.add(0, 50, 60);
-        none_match.add(0, 80, 60);
+        let none_match = BTreeMap::from([((0, 50), 1), ((0, 60), 1)]);
         assert!(BetaBinomial::fit(&none_match).is_err());
-        assert!(BetaBinomial::fit(&MatchCountSamples::default()).is_err());
+        assert!(BetaBinomial::fit(&BTreeMap::new()).is_err());
+        assert!(MatchCountModel::fit(&MatchCountSamples::default(), 1).is_err());
     }
 
     #[test]
     fn fit_weights_recovers_the_weights_the_labels_were_drawn_with() {
         let mut rng = Pcg64::seed_from_u64(59);
         let (prior, truth) = (-1.5, (0.6, 0.25));
+        // Labels drawn with intercept `prior` and the two weights.
         let held_out: Vec<HeldOutPair> = (0..40_000)
             .map(|_| {
                 let count: f64 = rng.random_range(-6.0..8.0);
@@ -587,10 +718,54 @@ mod tests {
                 }
             })
             .collect();
-        let (w_count, w_evidence) = fit_weights(&held_out, prior).expect("both kinds");
-        assert!((w_count - truth.0).abs() < 0.05, "{w_count}");
-        assert!((w_evidence - truth.1).abs() < 0.01, "{w_evidence}");
-        assert!(fit_weights(&held_out[..0], prior).is_err());
+        let fit = fit_weights(&held_out).expect("both kinds");
+        assert!((fit.intercept - prior).abs() < 0.1, "{fit:?}");
+        assert!((fit.count_weight - truth.0).abs() < 0.05, "{fit:?}");
+        assert!((fit.evidence_weight - truth.1).abs() < 0.01, "{fit:?}");
+        let same = held_out.iter().filter(|p| p.same_place).count() as f64;
+        let odds = same / (held_out.len() as f64 - same);
+        assert!((fit.held_out_log_odds - odds.ln()).abs() < 1e-12);
+        assert!(fit_weights(&held_out[..0]).is_err());
+    }
+
+    #[test]
+    fn count_cells_by_hand() {
+        // Half-octave bins: 0..32 is bin 0, 32..45 bin 1, …, 512.. bin 9.
+        assert_eq!(count_cell(10, 31), 0);
+        assert_eq!(count_cell(31, 32), 1);
+        assert_eq!(count_cell(300, 100), 4 * FEATURE_BINS + 7);
+        assert_eq!(count_cell(5000, 600), 9 * FEATURE_BINS + 9);
+    }
+
+    #[test]
+    fn count_model_fits_each_cell_and_no_other() {
+        // Poor images (40 features) find 20 % of theirs by chance in rich
+        // ones (300), rich pairs 5 %: one law could not hold both.
+        let mut rng = Pcg64::seed_from_u64(61);
+        let mut samples = MatchCountSamples::default();
+        for (features, share) in [((40, 300), 0.2), ((300, 300), 0.05)] {
+            for _ in 0..2_000 {
+                let p = Beta::new(40.0 * share, 40.0 * (1.0 - share))
+                    .expect("valid")
+                    .sample(&mut rng);
+                let m = features.0.min(features.1) as u64;
+                let k = Binomial::new(m, p).expect("valid").sample(&mut rng);
+                samples.add(k as usize, features.0, features.1);
+            }
+        }
+        let model = MatchCountModel::fit(&samples, 200).expect("two cells");
+        let mean = |f_i, f_j| -> f64 {
+            let m = usize::min(f_i, f_j);
+            (0..=m)
+                .map(|k| k as f64 * model.log_pmf(k, f_i, f_j).expect("fitted").exp())
+                .sum::<f64>()
+                / m as f64
+        };
+        assert!((mean(40, 300) - 0.2).abs() < 0.01, "{}", mean(40, 300));
+        assert!((mean(300, 300) - 0.05).abs() < 0.005, "{}", mean(300, 300));
+        // (40, 40) had no pairs: no law.
+        assert_eq!(model.pairs[count_cell(40, 40)], 0);
+        assert_eq!(model.log_pmf(3, 40, 40), None);
     }
 
     #[test]
@@ -691,16 +866,23 @@ mod tests {
             })
             .sum();
         assert!((score.log_bayes_factor - (evidence - chance)).abs() < 1e-9);
-        let k = c.len() as u64;
-        let counts = model.same_counts.log_pmf(k, 180) - model.other_counts.log_pmf(k, 180);
+        let k = c.len();
+        let counts = model.same_counts.log_pmf(k, 200, 180).expect("fitted")
+            - model.other_counts.log_pmf(k, 200, 180).expect("fitted");
         assert!((score.log_count_ratio - counts).abs() < 1e-12);
         assert!(
             (model.log_prior_odds - 0.5f64.ln()).abs() < 1e-3,
             "1 in 3 pairs"
         );
+        // No held-out fit: the plain sum.
         let sum = score.log_prior_odds + score.log_count_ratio + score.log_bayes_factor;
         assert!((score.log_odds - sum).abs() < 1e-12);
         assert!((score.probability - 1.0 / (1.0 + (-sum).exp())).abs() < 1e-15);
+        // No training pair had 10 features: the count is no evidence.
+        let unseen = model
+            .score(&table.score(&c).expect("valid"), &c, 10, 10)
+            .expect("valid");
+        assert_eq!(unseen.log_count_ratio, 0.0);
     }
 
     #[test]

@@ -220,8 +220,8 @@ impl<'a> TrainingPass<'a> {
 /// measure's table on the training pairs: a pair is the same place when
 /// its cameras are within `places.same_place_radius_m`, another place from
 /// `places.other_place_radius_m` on (the training run is one home; those
-/// pairs teach the chance-match model), and left out in between. The weights
-/// of its two likelihood ratios are then fitted on held-out pairs
+/// pairs teach the chance-match model), and left out in between. Its two
+/// likelihood ratios are then calibrated on held-out pairs
 /// (`cross_fitted_weights`).
 pub fn train_same_place(
     lut: &LutMeasure,
@@ -281,9 +281,9 @@ pub fn train_same_place(
         )?
         .finish(chance_alpha)
         .with_context(context)?;
-    let weights = cross_fitted_weights(&pass, lut.table.header(), &model, places, chance_alpha)
+    let fit = cross_fitted_weights(&pass, lut.table.header(), places, chance_alpha)
         .with_context(context)?;
-    let model = model.with_weights(weights);
+    let model = model.with_fit(fit);
     let bytes = serde_json::to_vec(&model)?;
     write_blob(&path, &bytes)?;
     log.finish(&stage, started, Provenance::Computed);
@@ -328,21 +328,23 @@ fn add_lut_pair(
     Ok(())
 }
 
-/// The weights of the same-place model's two likelihood ratios, fitted
+/// Segments of the training run in the cross-fit of the same-place model.
+const CROSS_FIT_FOLDS: usize = 5;
+
+/// The calibration of the same-place model's two likelihood ratios, fitted
 /// where the model has not seen the pairs: the training run's images are
-/// split in two halves along the run; a LUT and a same-place model trained
-/// on the pairs within one half score the pairs within the other, and
-/// [`lut::fit_weights`] fits the weights on those held-out scores (pairs
-/// across the halves are not used). A model scored on its own training
-/// pairs would look more certain than it is: the LUT has seen their
-/// correspondences.
+/// cut into [`CROSS_FIT_FOLDS`] segments along the run; for each segment, a
+/// LUT and a same-place model trained on the pairs of images outside it
+/// score the pairs within it, and [`lut::fit_weights`] fits a logistic
+/// regression on all those held-out scores (pairs across segments are
+/// scored by no model). Scored on its own training pairs, a model would
+/// look more certain than it is: the LUT has seen their correspondences.
 fn cross_fitted_weights(
     pass: &TrainingPass<'_>,
     header: &lut::LutHeader,
-    model: &lut::SamePlaceModel,
     places: &metrics::MetricsConfig,
     chance_alpha: f64,
-) -> Result<(f64, f64)> {
+) -> Result<lut::HeldOutFit> {
     let config = header.config();
     let pairs = pass.store.pairs();
     let mut images: Vec<usize> = pairs
@@ -351,27 +353,26 @@ fn cross_fitted_weights(
         .collect();
     images.sort_unstable();
     images.dedup();
-    let split = images[images.len() / 2];
-    let half = |k: usize| -> Option<usize> {
-        let (lo, hi) = (pairs[k].lo().index(), pairs[k].hi().index());
-        match (lo < split, hi < split) {
-            (true, true) => Some(0),
-            (false, false) => Some(1),
-            _ => None,
-        }
+    let segment = |image: usize| {
+        let position = images.partition_point(|&i| i < image);
+        position * CROSS_FIT_FOLDS / images.len()
     };
-    type Half = (lut::LutTrainer, lut::SamePlaceTrainer);
+    let segments = |k: usize| (segment(pairs[k].lo().index()), segment(pairs[k].hi().index()));
+    type Fold = (lut::LutTrainer, lut::SamePlaceTrainer);
     let empty_lut = lut::LutTrainer::new(&config)?;
-    let empty = || -> [Half; 2] {
+    let empty = || -> [Fold; CROSS_FIT_FOLDS] {
         std::array::from_fn(|_| (empty_lut.clone(), lut::SamePlaceTrainer::new(&pass.binning)))
     };
     let trained = pass.fold(
-        "same-place weights (training the halves)",
+        "same-place calibration (training the folds)",
         empty,
-        |halves, pair| {
-            if let Some(h) = half(pair.index) {
-                add_lut_pair(&mut halves[h].0, pair, config.min_baseline_m)?;
-                add_same_place_pair(&mut halves[h].1, pair, places)?;
+        |folds, pair| {
+            let (a, b) = segments(pair.index);
+            for (f, (table, same_place)) in folds.iter_mut().enumerate() {
+                if f != a && f != b {
+                    add_lut_pair(table, pair, config.min_baseline_m)?;
+                    add_same_place_pair(same_place, pair, places)?;
+                }
             }
             Ok(())
         },
@@ -392,20 +393,24 @@ fn cross_fitted_weights(
             ))
         })
         .collect::<Result<_>>()?;
-    let bar = progress::bar("same-place weights (held-out pairs)", pairs.len() as u64, "pairs");
+    let bar = progress::bar(
+        "same-place calibration (held-out pairs)",
+        pairs.len() as u64,
+        "pairs",
+    );
     let held_out: Vec<lut::HeldOutPair> = (0..pairs.len())
         .into_par_iter()
         .map_init(
             || ((Vec::new(), Vec::new()), lut::LutScratch::default()),
             |(buffers, scratch), k| -> Result<Option<lut::HeldOutPair>> {
                 bar.inc(1);
-                let (Some(h), Some(label)) =
-                    (half(k), places.same_place(true, pass.truth[k].baseline_m))
-                else {
+                let (a, b) = segments(k);
+                let label = places.same_place(true, pass.truth[k].baseline_m);
+                let Some(label) = label.filter(|_| a == b) else {
                     return Ok(None);
                 };
-                // The models of the other half.
-                let (table, same_place) = &models[1 - h];
+                // The models that did not see segment `a`.
+                let (table, same_place) = &models[a];
                 pass.with_pair(k, buffers, |pair| {
                     let pose = table.score_into(pair.forward, scratch)?;
                     let (features_i, features_j) = pair.features;
@@ -421,7 +426,7 @@ fn cross_fitted_weights(
         .filter_map(Result::transpose)
         .collect::<Result<_>>()?;
     bar.finish_and_clear();
-    Ok(lut::fit_weights(&held_out, model.log_prior_odds)?)
+    Ok(lut::fit_weights(&held_out)?)
 }
 
 /// The threshold sweep's result as stored in the cache and the summary.
