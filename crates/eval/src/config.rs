@@ -240,6 +240,22 @@ pub struct LutPosteriorSection {
     /// Additive smoothing of the chance-match histogram `h0(D, Z)` of
     /// `LUT<N>-same`, counts per cell, > 0. Default 1.0 (the LUT's α).
     pub chance_alpha: f64,
+    /// The prior of `LUT<N>-same`: `"adapted"` (default) fits P(same place)
+    /// to the evaluated pairs without their labels (`lut::adapt_prior`),
+    /// `"training"` keeps the training run's share of same-place pairs.
+    /// Only the probabilities change, not the ranking.
+    pub same_place_prior: SamePlacePrior,
+}
+
+/// Where the prior of the same-place probability comes from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SamePlacePrior {
+    /// Fitted to the evaluated pairs by EM on their likelihood ratios.
+    #[default]
+    Adapted,
+    /// The training run's share of same-place pairs.
+    Training,
 }
 
 impl Default for LutPosteriorSection {
@@ -247,6 +263,7 @@ impl Default for LutPosteriorSection {
         Self {
             rotation_window_rad: std::f64::consts::PI / 16.0,
             chance_alpha: 1.0,
+            same_place_prior: SamePlacePrior::Adapted,
         }
     }
 }

@@ -106,7 +106,7 @@ pub fn run_loaded(
     let mut measures: Vec<Box<dyn PairMeasure>> = Vec::new();
     let mut ransac = None;
     let mut sweep = None;
-    let mut heat_map_tables = Vec::new();
+    let mut tables: Vec<lut::LutTable> = Vec::new();
     for kind in &config.measures {
         match *kind {
             MeasureKind::Features => measures.push(Box::new(FeaturesMeasure)),
@@ -136,6 +136,7 @@ pub fn run_loaded(
                 let mut measure = training_stage::train_lut(&lut_config, &training, &mut log)?;
                 measure.posterior = posterior;
                 measure.window_rad = config.lut_posteriors.rotation_window_rad;
+                measure.prior = config.lut_posteriors.same_place_prior;
                 if posterior.is_same_place() {
                     measure.same_place = Some(training_stage::train_same_place(
                         &measure,
@@ -145,7 +146,9 @@ pub fn run_loaded(
                         &mut log,
                     )?);
                 }
-                heat_map_tables.push(measure.table.clone());
+                if tables.iter().all(|t| t.n_bins() != bins) {
+                    tables.push(measure.table.clone());
+                }
                 measures.push(Box::new(measure));
             }
             MeasureKind::Fabmap => {}
@@ -227,7 +230,7 @@ pub fn run_loaded(
         ));
     }
     let heat_map = training_stage::heat_map_pair(dataset, &training_store)
-        .zip(heat_map_tables.first())
+        .zip(tables.first())
         .map(|((k, pair), table)| -> Result<report::write::HeatMap> {
             let matches = scoring::matches_of(&training_store, k)?;
             report::write::HeatMap::of(table, pair, &matches, &features, dataset)
@@ -248,6 +251,13 @@ pub fn run_loaded(
         heat_map: heat_map.as_ref(),
         log: &log,
         realism: &realism,
+        lut_tables: &tables
+            .iter()
+            .map(|t| report::LutTableSummary {
+                n_bins: t.n_bins(),
+                occupancy: t.occupancy(),
+            })
+            .collect::<Vec<_>>(),
     })
     .with_context(|| format!("writing the report to {}", out_dir.display()))?;
     // The report is rewritten every run (it is cheap); it does not count

@@ -281,8 +281,10 @@ impl HomesimConfig {
         config
     }
 
-    /// For tests: the chapter's three homes, small (4–5 rooms), 48 images of
-    /// 256 × 64 pixels and 64-pixel textures; renders in about a second.
+    /// For tests: the chapter's three homes, small (4–5 rooms), 64 images of
+    /// 256 × 64 pixels and 64-pixel textures; renders in about a second. The
+    /// training run (24 images) is long enough to hold pairs more than 4 m
+    /// apart, which the same-place measures need.
     pub fn tiny() -> Self {
         let mut config = Self {
             camera: CameraConfig {
@@ -290,7 +292,7 @@ impl HomesimConfig {
                 height_px: 64,
                 ..CameraConfig::default()
             },
-            runs: chapter_runs([16, 12, 12, 8]),
+            runs: chapter_runs([16, 12, 12, 24]),
             texture_px: 64,
             ..Self::default()
         };
@@ -474,7 +476,7 @@ mod tests {
             .iter()
             .map(RunSpec::image_count)
             .sum();
-        assert!((30..=60).contains(&tiny), "{tiny}");
+        assert!((30..=80).contains(&tiny), "{tiny}");
     }
 
     #[test]

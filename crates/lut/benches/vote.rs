@@ -1,8 +1,10 @@
 //! Criterion benchmarks of the LUT measure (issue 6): the per-pair vote with
 //! 50 correspondences for LUT16 and LUT128 (`lut/vote_…`: the best-bin score
 //! of Eq. 4.5; `lut/rotation_…`: the best-rotation posterior of the `-rot`
-//! measures), and training per million correspondences. One core: the vote
-//! is single-threaded.
+//! measures; `lut/window_…`: the rotation window of the `-win` measures;
+//! `lut/same_place_…`: the vote and the same-place probability of the
+//! `-same` measures), and training per million correspondences. One core:
+//! the vote is single-threaded.
 
 use std::f64::consts::PI;
 use std::hint::black_box;
@@ -59,14 +61,46 @@ fn vote(c: &mut Criterion) {
                 black_box(table.score_into(black_box(&pairs[next]), &mut grid))
             })
         });
-        let id = id.replace("vote", "rotation");
-        c.bench_function(&id, |b| {
+        let rotation = id.replace("vote", "rotation");
+        c.bench_function(&rotation, |b| {
             b.iter(|| {
                 next = (next + 1) % pairs.len();
                 black_box(table.score_rotation_into(black_box(&pairs[next]), &mut grid))
             })
         });
+        let window = id.replace("vote", "window");
+        c.bench_function(&window, |b| {
+            b.iter(|| {
+                next = (next + 1) % pairs.len();
+                black_box(table.score_window_into(black_box(&pairs[next]), PI / 16.0, &mut grid))
+            })
+        });
+        let model = same_place_model(&table, &mut rng);
+        let same_place = id.replace("vote", "same_place");
+        c.bench_function(&same_place, |b| {
+            b.iter(|| {
+                next = (next + 1) % pairs.len();
+                let c = black_box(&pairs[next]);
+                let pose = table.score_into(c, &mut grid).expect("bins in range");
+                black_box(model.score(&pose, c, 250, 230))
+            })
+        });
     }
+}
+
+/// A same-place model trained on random pairs (its values do not change
+/// the cost).
+fn same_place_model(table: &LutTable, rng: &mut Pcg64) -> lut::SamePlaceModel {
+    let n_bins = table.n_bins();
+    let mut trainer = lut::SamePlaceTrainer::new(&table.binning());
+    for k in 0..2_000 {
+        let count = rng.random_range(5..80);
+        let forward = random_correspondences(rng, n_bins, count);
+        trainer
+            .add_pair(&forward, &forward, 250, 230, k % 4 == 0)
+            .expect("bins in range");
+    }
+    trainer.finish(1.0).expect("pairs of both kinds")
 }
 
 fn train(c: &mut Criterion) {

@@ -88,10 +88,11 @@ pub use binning::{BinnedCorrespondence, KeypointBin, LutBinning, PoseBin};
 pub use config::{LutConfig, MAX_BINS, ZDefinition};
 pub use error::LutError;
 pub use same_place::{
-    BetaBinomial, ChanceTrainer, HeldOutFit, HeldOutPair, MIN_PAIRS_PER_COUNT_CELL, MatchCountModel,
-    MatchCountSamples, SamePlaceModel, SamePlaceScore, SamePlaceTrainer, fit_weights,
+    BetaBinomial, ChanceTrainer, HeldOutFit, HeldOutPair, MIN_PAIRS_PER_COUNT_CELL,
+    MatchCountModel, MatchCountSamples, SamePlaceModel, SamePlaceScore, SamePlaceTrainer,
+    adapt_prior, fit_weights,
 };
-pub use table::{FORMAT_VERSION, LutHeader, LutTable, MAGIC, TrainingSetHash};
+pub use table::{FORMAT_VERSION, LutHeader, LutTable, MAGIC, TableOccupancy, TrainingSetHash};
 pub use train::LutTrainer;
 pub use vote::{LutRotationScore, LutScore, LutScratch, MAX_CORRESPONDENCES};
 pub use window::LutWindowScore;

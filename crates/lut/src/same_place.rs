@@ -174,11 +174,9 @@ impl BetaBinomial {
             log_likelihood(a, b)
         };
         let pooled: f64 = {
-            let (k, m) = samples
-                .iter()
-                .fold((0.0, 0.0), |(k, m), (&(ki, mi), &w)| {
-                    (k + (ki * w) as f64, m + (mi * w) as f64)
-                });
+            let (k, m) = samples.iter().fold((0.0, 0.0), |(k, m), (&(ki, mi), &w)| {
+                (k + (ki * w) as f64, m + (mi * w) as f64)
+            });
             (k / m).clamp(1e-6, 1.0 - 1e-6)
         };
         let (mut u, mut v) = ((pooled / (1.0 - pooled)).ln(), 1.0);
@@ -285,9 +283,9 @@ pub struct MatchCountModel {
 }
 
 impl MatchCountModel {
-    /// Fits every cell with at least `min_pairs` pairs. Fails if no cell
-    /// can be fitted.
-    pub fn fit(samples: &MatchCountSamples, min_pairs: u64) -> Result<Self, LutError> {
+    /// Fits every cell with at least `min_pairs` pairs (none, for a short
+    /// training run: then the count is no evidence anywhere).
+    pub fn fit(samples: &MatchCountSamples, min_pairs: u64) -> Self {
         let mut laws: Vec<Option<BetaBinomial>> = vec![None; FEATURE_BINS * FEATURE_BINS];
         let mut pairs = vec![0; FEATURE_BINS * FEATURE_BINS];
         for (&cell, counts) in &samples.cells {
@@ -299,13 +297,7 @@ impl MatchCountModel {
                 pairs[cell] = total;
             }
         }
-        if laws.iter().all(Option::is_none) {
-            return Err(LutError::TooFewSamples {
-                what: "pairs in every feature-count cell, fewer than needed in any",
-                count: samples.pairs(),
-            });
-        }
-        Ok(Self { laws, pairs })
+        Self { laws, pairs }
     }
 
     /// `ln P(K = matches | F_i, F_j)`, or `None` where the cell has no law.
@@ -374,15 +366,16 @@ impl SamePlaceTrainer {
         let (same, other) = (self.same_counts.pairs(), self.other_counts.pairs());
         if same == 0 || other == 0 {
             return Err(LutError::TooFewSamples {
-                what: "training pairs of both kinds (same place and not)",
+                what: "training pairs of one kind (the same place, or another place): a longer \
+                       training run must have both",
                 count: same.min(other),
             });
         }
         Ok(SamePlaceModel {
             n_bins: chance.n_bins,
             chance_log_pmf: chance.log_pmf(alpha),
-            same_counts: MatchCountModel::fit(&self.same_counts, MIN_PAIRS_PER_COUNT_CELL)?,
-            other_counts: MatchCountModel::fit(&self.other_counts, MIN_PAIRS_PER_COUNT_CELL)?,
+            same_counts: MatchCountModel::fit(&self.same_counts, MIN_PAIRS_PER_COUNT_CELL),
+            other_counts: MatchCountModel::fit(&self.other_counts, MIN_PAIRS_PER_COUNT_CELL),
             log_prior_odds: (same as f64 / other as f64).ln(),
             fit: None,
             same_pairs: same,
@@ -448,6 +441,12 @@ impl SamePlaceModel {
         }
     }
 
+    /// `ln P(H1) / P(H0)` of the training run plus the held-out bias: what
+    /// a pair's log-odds adds to its weighted likelihood ratios.
+    pub fn intercept(&self) -> f64 {
+        self.log_prior_odds + self.fit.map_or(0.0, |f| f.bias())
+    }
+
     /// N of the binning the model was trained for.
     pub fn n_bins(&self) -> u16 {
         self.n_bins
@@ -487,13 +486,11 @@ impl SamePlaceModel {
             .zip(self.other_counts.log_pmf(k, features_i, features_j))
             .map_or(0.0, |(same, other)| same - other);
         let log_bayes_factor = lut.log_evidence - self.chance_log_likelihood(correspondences)?;
-        let (bias, w_count, w_evidence) = self
-            .fit
-            .map_or((0.0, 1.0, 1.0), |f| (f.bias(), f.count_weight, f.evidence_weight));
-        let log_odds = self.log_prior_odds
-            + bias
-            + w_count * log_count_ratio
-            + w_evidence * log_bayes_factor;
+        let (bias, w_count, w_evidence) = self.fit.map_or((0.0, 1.0, 1.0), |f| {
+            (f.bias(), f.count_weight, f.evidence_weight)
+        });
+        let log_odds =
+            self.log_prior_odds + bias + w_count * log_count_ratio + w_evidence * log_bayes_factor;
         Ok(SamePlaceScore {
             probability: 1.0 / (1.0 + (-log_odds).exp()),
             log_odds,
@@ -616,6 +613,39 @@ pub fn fit_weights(held_out: &[HeldOutPair]) -> Result<HeldOutFit, LutError> {
     })
 }
 
+/// The log prior odds of the same place that fits a set of pairs, without
+/// their labels (Saerens, Latinne and Decaestecker 2002, "Adjusting the
+/// outputs of a classifier to new a priori probabilities"): given each
+/// pair's log-likelihood ratio `ℓ_i` (its posterior log-odds minus the
+/// prior's), the prior π is the fixed point of the EM update `π ← mean_i
+/// σ(ℓ_i + logit π)`, found from `initial_log_odds`. The training run's
+/// prior describes pairs of one home; a set of pairs from several homes, or
+/// from a longer run, holds fewer same-place pairs. Deterministic: the mean
+/// is summed in the order given. Returns `initial_log_odds` for no pairs.
+pub fn adapt_prior(log_likelihood_ratios: &[f64], initial_log_odds: f64) -> f64 {
+    if log_likelihood_ratios.is_empty() {
+        return initial_log_odds;
+    }
+    let n = log_likelihood_ratios.len() as f64;
+    let mut log_odds = initial_log_odds;
+    for _ in 0..10_000 {
+        let prior: f64 = log_likelihood_ratios
+            .iter()
+            .map(|&l| 1.0 / (1.0 + (-(l + log_odds)).exp()))
+            .sum::<f64>()
+            / n;
+        // Keep the prior strictly inside (0, 1) so its logit stays finite.
+        let prior = prior.clamp(1e-12, 1.0 - 1e-12);
+        let next = (prior / (1.0 - prior)).ln();
+        let converged = (next - log_odds).abs() < 1e-10;
+        log_odds = next;
+        if converged {
+            break;
+        }
+    }
+    log_odds
+}
+
 /// `x` with `m x = v` by Cramer's rule; `None` if `m` is singular.
 fn solve3(m: &[[f64; 3]; 3], v: &[f64; 3]) -> Option<[f64; 3]> {
     let det = |m: &[[f64; 3]; 3]| {
@@ -697,7 +727,8 @@ mod tests {
         let none_match = BTreeMap::from([((0, 50), 1), ((0, 60), 1)]);
         assert!(BetaBinomial::fit(&none_match).is_err());
         assert!(BetaBinomial::fit(&BTreeMap::new()).is_err());
-        assert!(MatchCountModel::fit(&MatchCountSamples::default(), 1).is_err());
+        let empty = MatchCountModel::fit(&MatchCountSamples::default(), 1);
+        assert_eq!(empty.log_pmf(3, 100, 100), None);
     }
 
     #[test]
@@ -753,7 +784,7 @@ mod tests {
                 samples.add(k as usize, features.0, features.1);
             }
         }
-        let model = MatchCountModel::fit(&samples, 200).expect("two cells");
+        let model = MatchCountModel::fit(&samples, 200);
         let mean = |f_i, f_j| -> f64 {
             let m = usize::min(f_i, f_j);
             (0..=m)
@@ -766,6 +797,28 @@ mod tests {
         // (40, 40) had no pairs: no law.
         assert_eq!(model.pairs[count_cell(40, 40)], 0);
         assert_eq!(model.log_pmf(3, 40, 40), None);
+    }
+
+    #[test]
+    fn adapt_prior_recovers_the_share_of_a_mixture() {
+        // Scores from two Gaussian classes of known means and unit variance:
+        // the exact log-likelihood ratio is ℓ = μ x − μ² / 2 (class 1 at μ,
+        // class 0 at 0), so EM on ℓ alone must find the share of class 1.
+        let mut rng = Pcg64::seed_from_u64(67);
+        let normal = rand_distr::Normal::new(0.0, 1.0).expect("valid");
+        let (mu, share) = (3.0, 0.08);
+        let ratios: Vec<f64> = (0..200_000)
+            .map(|_| {
+                let class_one = rng.random_range(0.0..1.0) < share;
+                let x = normal.sample(&mut rng) + if class_one { mu } else { 0.0 };
+                mu * x - mu * mu / 2.0
+            })
+            .collect();
+        // Started from the wrong prior (0.3), it ends near 0.08.
+        let adapted = adapt_prior(&ratios, (0.3f64 / 0.7).ln());
+        let prior = 1.0 / (1.0 + (-adapted).exp());
+        assert!((prior - share).abs() < 0.005, "{prior}");
+        assert_eq!(adapt_prior(&[], 0.25), 0.25);
     }
 
     #[test]

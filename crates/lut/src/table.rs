@@ -82,6 +82,25 @@ impl LutHeader {
     }
 }
 
+/// How the training counts fill a table (SPEC §4.3's `h = (count + α) /
+/// Σ(count + α)`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct TableOccupancy {
+    /// `N³`.
+    pub cells: u64,
+    /// Correspondences counted.
+    pub correspondences: u64,
+    /// Cells no correspondence fell into.
+    pub empty_cells: u64,
+    /// The median count of a cell.
+    pub median_count: u64,
+    /// Correspondences per cell on average.
+    pub counts_per_cell: f64,
+    /// The share of `h`'s total mass that is pseudo-counts, `α N³ / (Σ count
+    /// + α N³)`: near 1, the smoothing, not the data, shapes the table.
+    pub smoothing_share: f64,
+}
+
 /// The learned likelihood of one correspondence given the pose:
 /// `log h(x, y, z)` with `h = (count + α) / Σ(count + α)` (SPEC §4.3).
 #[derive(Clone, Debug, PartialEq)]
@@ -291,6 +310,24 @@ impl LutTable {
             let n = usize::from(n);
             self.counts[(usize::from(x) * n + usize::from(y)) * n + usize::from(z)]
         })
+    }
+
+    /// How the training counts fill the table, and how much of `h` the
+    /// smoothing α makes up.
+    pub fn occupancy(&self) -> TableOccupancy {
+        let cells = self.counts.len() as u64;
+        let mut sorted = self.counts.clone();
+        // N³ ≥ 8 cells, so the median exists.
+        sorted.sort_unstable();
+        let pseudo = self.header.alpha * cells as f64;
+        TableOccupancy {
+            cells,
+            correspondences: self.header.correspondences,
+            empty_cells: sorted.partition_point(|&c| c == 0) as u64,
+            median_count: sorted[sorted.len() / 2],
+            counts_per_cell: self.header.correspondences as f64 / cells as f64,
+            smoothing_share: pseudo / (self.header.correspondences as f64 + pseudo),
+        }
     }
 
     /// `log h(X, Y, Z) = ln(count + α) − ln Σ(count + α)`, exact in f64;

@@ -67,6 +67,13 @@ fn add_pair_counts_by_hand() {
     let expected_miss = (1f64 / 66.0).ln();
     assert!((table.log_h(2, 0, 3).expect("in range") - expected_hit).abs() < 1e-12);
     assert!((table.log_h(1, 1, 1).expect("in range") - expected_miss).abs() < 1e-12);
+    // Two counts in one of 64 cells, α = 1: 64 pseudo-counts of 66.
+    let occupancy = table.occupancy();
+    assert_eq!(occupancy.cells, 64);
+    assert_eq!(occupancy.empty_cells, 63);
+    assert_eq!(occupancy.median_count, 0);
+    assert!((occupancy.smoothing_share - 64.0 / 66.0).abs() < 1e-12);
+    assert!((occupancy.counts_per_cell - 2.0 / 64.0).abs() < 1e-12);
 }
 
 #[test]

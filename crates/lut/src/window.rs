@@ -31,24 +31,27 @@ pub struct LutWindowScore {
     pub log_odds: f64,
 }
 
-/// The weight of each θ bin in the window `[t − δ, t + δ]`: the fraction
-/// of the bin the window covers, as `(bin, fraction)` for every bin with a
-/// fraction above 0, in order around the circle.
-fn window_weights(n: usize, centre_rad: f64, half_width_rad: f64) -> Vec<(usize, f64)> {
+/// Calls `visit(bin, fraction)` for each θ bin the window `[t − δ, t + δ]`
+/// covers, with the fraction of the bin it covers (above 0), in order
+/// around the circle.
+fn for_each_weight(
+    n: usize,
+    centre_rad: f64,
+    half_width_rad: f64,
+    mut visit: impl FnMut(usize, f64),
+) {
     let width = TAU / n as f64;
     // The window in bin units, its start in [0, n).
     let start = (centre_rad - half_width_rad).rem_euclid(TAU) / width;
     let end = start + 2.0 * half_width_rad / width;
-    let mut weights = Vec::new();
     let mut bin = start.floor();
     while bin < end {
         let covered = (end.min(bin + 1.0) - start.max(bin)).clamp(0.0, 1.0);
         if covered > 0.0 {
-            weights.push(((bin as usize) % n, covered));
+            visit((bin as usize) % n, covered);
         }
         bin += 1.0;
     }
-    weights
 }
 
 /// `ln Σ exp(v)` over the values, shifted by their maximum; −∞ for none.
@@ -60,14 +63,14 @@ fn log_sum_exp(values: impl Iterator<Item = f64> + Clone) -> f64 {
     max + values.map(|v| (v - max).exp()).sum::<f64>().ln()
 }
 
-/// `(ln of the mass inside, ln of the mass outside)` of a window, from the
-/// per-bin log-marginals, each summed in log space.
-fn window_log_masses(marginals: &[f64], weights: &[(usize, f64)]) -> (f64, f64) {
+/// `(ln of the mass inside, ln of the mass outside)` of the window at
+/// `centre_rad`, from the per-bin log-marginals, each summed in log space.
+fn window_log_masses(marginals: &[f64], centre_rad: f64, half_width_rad: f64) -> (f64, f64) {
     let n = marginals.len();
-    let mut inside = vec![0.0; n];
-    for &(bin, fraction) in weights {
+    let mut inside = [0.0f64; crate::MAX_BINS as usize];
+    for_each_weight(n, centre_rad, half_width_rad, |bin, fraction| {
         inside[bin] += fraction;
-    }
+    });
     let log_in = log_sum_exp(
         (0..n)
             .filter(|&b| inside[b] > 0.0)
@@ -99,30 +102,36 @@ pub(crate) fn window_posterior(marginals: &[f64], half_width_rad: f64) -> LutWin
         })
         .collect();
     let linear_in = |centre: f64| -> f64 {
-        window_weights(n, centre, half_width_rad)
-            .iter()
-            .map(|&(bin, fraction)| fraction * mass[bin])
-            .sum()
+        let mut sum = 0.0;
+        for_each_weight(n, centre, half_width_rad, |bin, fraction| {
+            sum += fraction * mass[bin];
+        });
+        sum
     };
     let in_masses: Vec<f64> = candidates.iter().map(|&t| linear_in(t)).collect();
     let best_in = in_masses.iter().copied().fold(0.0, f64::max);
     // Near the top the linear masses cannot tell windows apart (for a
     // peaked posterior every window holding the peak has mass 1 − ε with
-    // ε below f64's resolution): compare those in log space.
-    let tolerance = 1e-12 * total;
-    let mut best: Option<(f64, f64, f64)> = None;
+    // ε below f64's resolution): there, compare the candidates near the
+    // best in log space. Elsewhere the first best candidate is exact to
+    // far below the rounding of its log-odds.
+    let saturated = total - best_in < 1e-6 * total;
+    let tolerance = if saturated { 1e-12 * total } else { 0.0 };
+    let mut best: Option<(f64, f64)> = None;
     for (&centre, &in_mass) in candidates.iter().zip(&in_masses) {
         if in_mass < best_in - tolerance {
             continue;
         }
-        let (log_in, log_out) =
-            window_log_masses(marginals, &window_weights(n, centre, half_width_rad));
+        let (log_in, log_out) = window_log_masses(marginals, centre, half_width_rad);
         let log_odds = log_in - log_out;
-        if best.is_none_or(|(_, odds, _)| log_odds > odds) {
-            best = Some((centre, log_odds, log_in));
+        if best.is_none_or(|(_, odds)| log_odds > odds) {
+            best = Some((centre, log_odds));
+        }
+        if !saturated {
+            break;
         }
     }
-    let (centre, log_odds, _) = best.expect("the best candidate passes its own test");
+    let (centre, log_odds) = best.expect("the best candidate passes its own test");
     LutWindowScore {
         theta_rad: dataset::wrap_angle(centre),
         similarity: 1.0 / (1.0 + (-log_odds).exp()),
@@ -150,6 +159,14 @@ mod tests {
                 (marginals[bin] - max).exp() / total * dx / width
             })
             .sum()
+    }
+
+    fn window_weights(n: usize, centre_rad: f64, half_width_rad: f64) -> Vec<(usize, f64)> {
+        let mut weights = Vec::new();
+        for_each_weight(n, centre_rad, half_width_rad, |bin, fraction| {
+            weights.push((bin, fraction))
+        });
+        weights
     }
 
     #[test]

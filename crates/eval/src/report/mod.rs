@@ -35,6 +35,17 @@ pub struct Summary {
     pub ordering: OrderingComparison,
     /// How realistic the dataset looks to the measures.
     pub realism: crate::stages::realism::Realism,
+    /// How the training counts fill each LUT table, one per N.
+    pub lut_tables: Vec<LutTableSummary>,
+}
+
+/// One LUT table's occupancy.
+#[derive(Clone, Debug, Serialize)]
+pub struct LutTableSummary {
+    /// N.
+    pub n_bins: u16,
+    /// Its counts.
+    pub occupancy: lut::TableOccupancy,
 }
 
 /// What the dataset holds.
@@ -93,6 +104,9 @@ pub struct MeasureSummary {
     /// Reliability, Brier score and log-loss, for measures whose
     /// similarity is a probability.
     pub calibration: Option<write::MeasureCalibration>,
+    /// The prior of a same-place probability: the training run's, and the
+    /// one used.
+    pub same_place_prior: Option<crate::stages::scoring::PriorChoice>,
 }
 
 /// Our onset ordering against the chapter's (Table 4.2).

@@ -138,6 +138,7 @@ pub fn markdown(summary: &Summary, timings: &[PerPairTiming], same_place_radius_
     );
 
     calibration_table(&mut out, &all, same_place_radius_m);
+    occupancy_table(&mut out, &summary.lut_tables);
 
     let _ = writeln!(
         out,
@@ -164,6 +165,34 @@ pub fn markdown(summary: &Summary, timings: &[PerPairTiming], same_place_radius_
     out
 }
 
+/// How the training counts fill each LUT table.
+fn occupancy_table(out: &mut String, tables: &[super::LutTableSummary]) {
+    if tables.is_empty() {
+        return;
+    }
+    let _ = writeln!(out, "## LUT tables: how the training fills them\n");
+    let _ = writeln!(
+        out,
+        "| table | cells | correspondences counted | per cell | empty cells | median count | share of h from α |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|");
+    for t in tables {
+        let o = &t.occupancy;
+        let _ = writeln!(
+            out,
+            "| LUT{} | {} | {} | {:.2} | {:.1} % | {} | {:.1} % |",
+            t.n_bins,
+            o.cells,
+            o.correspondences,
+            o.counts_per_cell,
+            100.0 * o.empty_cells as f64 / o.cells as f64,
+            o.median_count,
+            100.0 * o.smoothing_share
+        );
+    }
+    let _ = writeln!(out);
+}
+
 /// Bins of a reliability diagram that the calibration read-out counts.
 pub const CALIBRATION_MIN_PAIRS: u64 = 100;
 
@@ -176,7 +205,10 @@ fn calibration_table(out: &mut String, all: &[&MeasureSummary], radius_m: f64) {
     if calibrated.is_empty() {
         return;
     }
-    let _ = writeln!(out, "## Calibration of the probabilistic measures (not in the chapter)\n");
+    let _ = writeln!(
+        out,
+        "## Calibration of the probabilistic measures (not in the chapter)\n"
+    );
     let _ = writeln!(
         out,
         "A measure whose similarity is a probability should come true as often as it says. \

@@ -40,6 +40,8 @@ pub struct EvaluatedMeasure {
     /// How well the similarity predicts "same home" and "same place", for
     /// measures whose similarity is a probability.
     pub calibration: Option<MeasureCalibration>,
+    /// The prior of a same-place probability.
+    pub prior: Option<crate::stages::scoring::PriorChoice>,
 }
 
 /// The calibration of a probabilistic measure's similarity against the two
@@ -130,6 +132,7 @@ impl EvaluatedMeasure {
                     .count() as u64
             }),
             calibration,
+            prior: scores.prior,
         })
     }
 
@@ -177,6 +180,7 @@ impl EvaluatedMeasure {
             columns: None,
             pairs_without_pose: None,
             calibration: Some(calibration),
+            prior: None,
         })
     }
 }
@@ -272,6 +276,8 @@ pub struct ReportInputs<'a> {
     pub log: &'a StageLog,
     /// The dataset's realism figures.
     pub realism: &'a crate::stages::realism::Realism,
+    /// How the training counts fill each LUT table.
+    pub lut_tables: &'a [super::LutTableSummary],
 }
 
 /// Evaluates every measure and writes the whole report; returns what
@@ -362,6 +368,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             metrics: evaluation.summary,
             pairs_without_pose: m.pairs_without_pose,
             calibration: m.calibration.clone(),
+            same_place_prior: m.prior,
         };
         if m.columns.is_none() {
             fabmap_summary = Some(summary);
@@ -472,6 +479,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
         fabmap: fabmap_summary,
         ordering,
         realism: inputs.realism.clone(),
+        lut_tables: inputs.lut_tables.to_vec(),
     };
     let mut json = serde_json::to_string_pretty(&summary)?;
     json.push('\n');

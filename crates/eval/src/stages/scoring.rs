@@ -10,7 +10,7 @@ use dataset::{BearingPair, Dataset, PairId, RelativePose};
 use rayon::prelude::*;
 
 use crate::cache::{Blob, Cache, CacheKey, read_blob, write_blob};
-use crate::config::LutPosterior;
+use crate::config::{LutPosterior, SamePlacePrior};
 use crate::progress;
 use crate::stages::features_stage::ImageFeatures;
 use crate::stages::{Provenance, StageLog};
@@ -78,8 +78,25 @@ pub trait PairMeasure: Sync {
     /// A key over everything the measure's scores depend on besides the
     /// correspondences (its configuration, a trained table).
     fn key(&self) -> CacheKey;
+    /// Adjusts the scores of all pairs together, after each was scored
+    /// alone (the same-place probability's prior); what it chose, if
+    /// anything.
+    fn adjust(&self, _scores: &mut [PairScore]) -> Option<PriorChoice> {
+        None
+    }
     /// Scores one pair.
     fn score(&self, input: &PairInput<'_>) -> PairScore;
+}
+
+/// The prior of a same-place probability: the training run's, and the
+/// one its probabilities use.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct PriorChoice {
+    /// P(same place) of the training run's pairs.
+    pub training: f64,
+    /// P(same place) the probabilities use (the training run's, or fitted
+    /// to the evaluated pairs).
+    pub used: f64,
 }
 
 /// Eq. 4.1: `S_F = n_ij / (½ (F_i + F_j))`.
@@ -178,8 +195,10 @@ pub struct LutMeasure {
     /// radians.
     pub window_rad: f64,
     /// The same-place model of [`LutPosterior::SamePlace`] and a key over
-    /// it.
+    /// its content.
     pub same_place: Option<(lut::SamePlaceModel, CacheKey)>,
+    /// Where the same-place probability's prior comes from.
+    pub prior: SamePlacePrior,
 }
 
 impl LutMeasure {
@@ -197,6 +216,7 @@ impl LutMeasure {
             posterior: LutPosterior::BestBin,
             window_rad: std::f64::consts::PI / 16.0,
             same_place: None,
+            prior: SamePlacePrior::Adapted,
         })
     }
 
@@ -234,7 +254,7 @@ impl PairMeasure for LutMeasure {
             }
             (LutPosterior::RotationWindow, _) => CacheKey::new(
                 "measure-lut",
-                2,
+                3,
                 &(self.posterior, self.window_rad),
                 &[&self.table_key],
             ),
@@ -248,6 +268,27 @@ impl PairMeasure for LutMeasure {
                 unreachable!("a same-place measure is built with its model")
             }
         }
+    }
+    fn adjust(&self, scores: &mut [PairScore]) -> Option<PriorChoice> {
+        let (model, _) = self.same_place.as_ref()?;
+        let probability = |log_odds: f64| 1.0 / (1.0 + (-log_odds).exp());
+        let training = model.log_prior_odds;
+        let used = match self.prior {
+            SamePlacePrior::Training => training,
+            SamePlacePrior::Adapted => {
+                let ratios: Vec<f64> = scores.iter().map(|s| s.rank_score - training).collect();
+                let adapted = lut::adapt_prior(&ratios, training);
+                for s in scores.iter_mut() {
+                    s.rank_score += adapted - training;
+                    s.similarity = probability(s.rank_score);
+                }
+                adapted
+            }
+        };
+        Some(PriorChoice {
+            training: probability(training),
+            used: probability(used),
+        })
     }
     fn score(&self, input: &PairInput<'_>) -> PairScore {
         thread_local! {
@@ -384,6 +425,8 @@ pub struct MeasureScores {
     pub estimates_pose: bool,
     /// Whether its similarity is a probability.
     pub similarity_is_probability: bool,
+    /// The prior of a same-place probability.
+    pub prior: Option<PriorChoice>,
     /// One score per evaluation pair, in pair-list order.
     pub scores: Vec<PairScore>,
 }
@@ -449,7 +492,7 @@ pub fn score_all(
         }
         Blob::Missing => None,
     };
-    let (scores, provenance) = match cached {
+    let (mut scores, provenance) = match cached {
         Some(scores) => (scores, Provenance::FromCache),
         None => {
             let bar = progress::bar(&label, n as u64, "pairs");
@@ -476,10 +519,12 @@ pub fn score_all(
         }
     };
     log.finish(&label, started, provenance);
+    let prior = measure.adjust(&mut scores);
     Ok(MeasureScores {
         label,
         estimates_pose: measure.estimates_pose(),
         similarity_is_probability: measure.similarity_is_probability(),
+        prior,
         scores,
     })
 }

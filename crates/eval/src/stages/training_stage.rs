@@ -151,7 +151,10 @@ impl<'a> TrainingPass<'a> {
     fn with_pair<R>(
         &self,
         k: usize,
-        buffers: &mut (Vec<lut::BinnedCorrespondence>, Vec<lut::BinnedCorrespondence>),
+        buffers: &mut (
+            Vec<lut::BinnedCorrespondence>,
+            Vec<lut::BinnedCorrespondence>,
+        ),
         visit: impl FnOnce(&BinnedTrainingPair<'_>) -> Result<R>,
     ) -> Result<R> {
         let pair = self.store.pairs()[k];
@@ -283,7 +286,16 @@ pub fn train_same_place(
         .with_context(context)?;
     let fit = cross_fitted_weights(&pass, lut.table.header(), places, chance_alpha)
         .with_context(context)?;
-    let model = model.with_fit(fit);
+    let model = match fit {
+        Some(fit) => model.with_fit(fit),
+        None => {
+            eprintln!(
+                "warning: {stage}: too few held-out training pairs of both kinds to calibrate \
+                 the model; its probabilities are the plain product of its terms"
+            );
+            model
+        }
+    };
     let bytes = serde_json::to_vec(&model)?;
     write_blob(&path, &bytes)?;
     log.finish(&stage, started, Provenance::Computed);
@@ -339,12 +351,13 @@ const CROSS_FIT_FOLDS: usize = 5;
 /// regression on all those held-out scores (pairs across segments are
 /// scored by no model). Scored on its own training pairs, a model would
 /// look more certain than it is: the LUT has seen their correspondences.
+/// `None` when the held-out pairs lack either kind (a short training run).
 fn cross_fitted_weights(
     pass: &TrainingPass<'_>,
     header: &lut::LutHeader,
     places: &metrics::MetricsConfig,
     chance_alpha: f64,
-) -> Result<lut::HeldOutFit> {
+) -> Result<Option<lut::HeldOutFit>> {
     let config = header.config();
     let pairs = pass.store.pairs();
     let mut images: Vec<usize> = pairs
@@ -357,7 +370,12 @@ fn cross_fitted_weights(
         let position = images.partition_point(|&i| i < image);
         position * CROSS_FIT_FOLDS / images.len()
     };
-    let segments = |k: usize| (segment(pairs[k].lo().index()), segment(pairs[k].hi().index()));
+    let segments = |k: usize| {
+        (
+            segment(pairs[k].lo().index()),
+            segment(pairs[k].hi().index()),
+        )
+    };
     type Fold = (lut::LutTrainer, lut::SamePlaceTrainer);
     let empty_lut = lut::LutTrainer::new(&config)?;
     let empty = || -> [Fold; CROSS_FIT_FOLDS] {
@@ -384,15 +402,15 @@ fn cross_fitted_weights(
             Ok(())
         },
     )?;
-    let models: Vec<(lut::LutTable, lut::SamePlaceModel)> = trained
+    // A segment whose complement lacks pairs of either kind gets no model
+    // (a short training run); its pairs are then not scored.
+    let models: Vec<Option<(lut::LutTable, lut::SamePlaceModel)>> = trained
         .into_iter()
-        .map(|(table, same_place)| -> Result<_> {
-            Ok((
-                table.finish(header.training_hash),
-                same_place.finish(chance_alpha)?,
-            ))
+        .map(|(table, same_place)| {
+            let model = same_place.finish(chance_alpha).ok()?;
+            Some((table.finish(header.training_hash), model))
         })
-        .collect::<Result<_>>()?;
+        .collect();
     let bar = progress::bar(
         "same-place calibration (held-out pairs)",
         pairs.len() as u64,
@@ -406,11 +424,12 @@ fn cross_fitted_weights(
                 bar.inc(1);
                 let (a, b) = segments(k);
                 let label = places.same_place(true, pass.truth[k].baseline_m);
-                let Some(label) = label.filter(|_| a == b) else {
+                // The models that did not see segment `a`.
+                let (Some(label), Some((table, same_place))) =
+                    (label.filter(|_| a == b), models[a].as_ref())
+                else {
                     return Ok(None);
                 };
-                // The models that did not see segment `a`.
-                let (table, same_place) = &models[a];
                 pass.with_pair(k, buffers, |pair| {
                     let pose = table.score_into(pair.forward, scratch)?;
                     let (features_i, features_j) = pair.features;
@@ -426,7 +445,7 @@ fn cross_fitted_weights(
         .filter_map(Result::transpose)
         .collect::<Result<_>>()?;
     bar.finish_and_clear();
-    Ok(lut::fit_weights(&held_out)?)
+    Ok(lut::fit_weights(&held_out).ok())
 }
 
 /// The threshold sweep's result as stored in the cache and the summary.
