@@ -594,6 +594,44 @@ mod tests {
     }
 
     #[test]
+    fn lut_posterior_settings_are_checked() {
+        let error_of = |text: &str| format!("{:#}", load_text(text).expect_err("refused"));
+        let error = error_of(&format!(
+            "{MINIMAL}[lut_posteriors]\nrotation_window_rad = 2.0\n"
+        ));
+        assert!(
+            error.contains("lut_posteriors.rotation_window_rad"),
+            "{error}"
+        );
+        let error = error_of(&format!("{MINIMAL}[lut_posteriors]\nchance_alpha = 0.0\n"));
+        assert!(error.contains("lut_posteriors.chance_alpha"), "{error}");
+        let error = error_of(&format!(
+            "{MINIMAL}[lut_posteriors]\nsame_place_prior = \"guess\"\n"
+        ));
+        assert!(error.contains("same_place_prior"), "{error}");
+        // With N = 3 (bins of 2π/3) a window of ±1.5 rad leaves no bin out.
+        let error = error_of(&format!(
+            "{MINIMAL}[lut_posteriors]\nrotation_window_rad = 1.5\n\
+             [[measures]]\nkind = \"lut\"\nbins = 3\nposterior = \"rotation_window\"\n"
+        ));
+        assert!(error.contains("measures[0]"), "{error}");
+        let error = error_of(&format!(
+            "{MINIMAL}[evaluation]\nsame_place_radius_m = 3.0\nother_place_radius_m = 2.0\n"
+        ));
+        assert!(error.contains("other_place_radius_m"), "{error}");
+        let loaded = load_text(&format!(
+            "{MINIMAL}[lut_posteriors]\nsame_place_prior = \"training\"\n\
+             [[measures]]\nkind = \"lut\"\nbins = 16\nposterior = \"same_place\"\n"
+        ))
+        .expect("valid");
+        assert_eq!(loaded.config.measures[0].label(), "LUT16-same");
+        assert_eq!(
+            loaded.config.lut_posteriors.same_place_prior,
+            SamePlacePrior::Training
+        );
+    }
+
+    #[test]
     fn out_of_range_values_are_named() {
         let error = load_text(&format!("{MINIMAL}[pairs]\nfraction = 1.5\n")).expect_err("refused");
         assert!(format!("{error:#}").contains("pairs.fraction"), "{error:#}");
