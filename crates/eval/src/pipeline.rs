@@ -207,7 +207,7 @@ pub fn run_loaded(
     )?;
     let evaluated: Vec<EvaluatedMeasure> = scores
         .iter()
-        .map(|s| EvaluatedMeasure::from_pairwise(s, &truth, &config.evaluation))
+        .map(|s| EvaluatedMeasure::from_pairwise(s, &truth, &homes, &config.evaluation))
         .chain(
             fabmap
                 .as_ref()

@@ -228,7 +228,7 @@ fn calibration_table(out: &mut String, all: &[&MeasureSummary], radius_m: f64) {
         c.max_gap(CALIBRATION_MIN_PAIRS)
             .map_or("–".to_string(), |g| format!("{g:.3}"))
     };
-    for (label, c) in calibrated {
+    for (label, c) in &calibrated {
         let _ = writeln!(
             out,
             "| {label} | {} | {:.4} | {:.3} | {} | {:.4} | {:.3} | {} |",
@@ -240,6 +240,35 @@ fn calibration_table(out: &mut String, all: &[&MeasureSummary], radius_m: f64) {
             c.same_place.log_loss,
             gap(&c.same_place),
         );
+    }
+    let _ = writeln!(
+        out,
+        "\nThe same-place calibration within each home and across homes (Brier / gap): a \
+         prior fitted to all pairs is too low within a home and too high across homes.\n"
+    );
+    let mut groups: Vec<&str> = Vec::new();
+    for (_, c) in &calibrated {
+        for (group, _) in &c.same_place_by_home {
+            if !groups.contains(&group.as_str()) {
+                groups.push(group);
+            }
+        }
+    }
+    let _ = writeln!(out, "| measure | {} |", groups.join(" | "));
+    let _ = writeln!(out, "|---|{}", "---|".repeat(groups.len()));
+    for (label, c) in &calibrated {
+        let cells: Vec<String> = groups
+            .iter()
+            .map(|group| {
+                c.same_place_by_home
+                    .iter()
+                    .find(|(g, _)| g == group)
+                    .map_or("–".to_string(), |(_, g)| {
+                        format!("{:.4} / {}", g.brier, gap(g))
+                    })
+            })
+            .collect();
+        let _ = writeln!(out, "| {label} | {} |", cells.join(" | "));
     }
     let _ = writeln!(out);
 }

@@ -53,26 +53,57 @@ pub struct MeasureCalibration {
     /// Against "same home, cameras within `same_place_radius_m`", over the
     /// pairs that are either that or another place (`MetricsConfig::same_place`).
     pub same_place: metrics::Calibration,
+    /// The same-place calibration of the pairs within each home, then of
+    /// the pairs across homes (`"across homes"`), where there are any.
+    pub same_place_by_home: Vec<(String, metrics::Calibration)>,
+}
+
+/// One pair as the calibration sees it: its probability, the homes of its
+/// two images and the distance between the cameras.
+struct CalibratedPair {
+    probability: f64,
+    homes: (u16, u16),
+    distance_m: f64,
 }
 
 impl MeasureCalibration {
-    /// The calibration of `probabilities` against each pair's `(same home,
-    /// distance between the cameras)`.
+    /// The calibration of the pairs' probabilities.
     fn of(
-        probabilities: &[f64],
-        pairs: impl Iterator<Item = (bool, f64)>,
+        pairs: &[CalibratedPair],
+        home_names: &[String],
         config: &metrics::MetricsConfig,
     ) -> Result<Self> {
-        let (same_home, distance_m): (Vec<bool>, Vec<f64>) = pairs.unzip();
-        let (place_probabilities, same_place): (Vec<f64>, Vec<bool>) = probabilities
-            .iter()
-            .zip(same_home.iter().zip(&distance_m))
-            .filter_map(|(&p, (&home, &d))| Some((p, config.same_place(home, d)?)))
-            .unzip();
         let bins = config.calibration_bins;
+        let same_home: Vec<bool> = pairs.iter().map(|p| p.homes.0 == p.homes.1).collect();
+        let probabilities: Vec<f64> = pairs.iter().map(|p| p.probability).collect();
+        let place = |keep: &dyn Fn(&CalibratedPair) -> bool| -> (Vec<f64>, Vec<bool>) {
+            pairs
+                .iter()
+                .filter(|p| keep(p))
+                .filter_map(|p| {
+                    let event = config.same_place(p.homes.0 == p.homes.1, p.distance_m)?;
+                    Some((p.probability, event))
+                })
+                .unzip()
+        };
+        let (place_probabilities, same_place) = place(&|_| true);
+        let mut by_home = Vec::new();
+        let groups = (0..home_names.len())
+            .map(|h| (home_names[h].clone(), Some(h as u16)))
+            .chain([("across homes".to_string(), None)]);
+        for (name, home) in groups {
+            let (p, event) = place(&|pair| match home {
+                Some(h) => pair.homes == (h, h),
+                None => pair.homes.0 != pair.homes.1,
+            });
+            if !p.is_empty() {
+                by_home.push((name, metrics::calibration(&p, &event, bins)?));
+            }
+        }
         Ok(Self {
-            same_home: metrics::calibration(probabilities, &same_home, bins)?,
+            same_home: metrics::calibration(&probabilities, &same_home, bins)?,
             same_place: metrics::calibration(&place_probabilities, &same_place, bins)?,
+            same_place_by_home: by_home,
         })
     }
 }
@@ -82,6 +113,7 @@ impl EvaluatedMeasure {
     pub fn from_pairwise(
         scores: &MeasureScores,
         truth: &[PairTruth],
+        home_names: &[String],
         config: &metrics::MetricsConfig,
     ) -> Result<Self> {
         let pose_threshold_rad = config.pose_success_threshold_rad;
@@ -105,9 +137,17 @@ impl EvaluatedMeasure {
         let calibration = scores
             .similarity_is_probability
             .then(|| {
-                let probabilities: Vec<f64> = scores.scores.iter().map(|s| s.similarity).collect();
-                let pairs = truth.iter().map(|t| (t.home_i == t.home_j, t.baseline_m));
-                MeasureCalibration::of(&probabilities, pairs, config)
+                let pairs: Vec<CalibratedPair> = scores
+                    .scores
+                    .iter()
+                    .zip(truth)
+                    .map(|(s, t)| CalibratedPair {
+                        probability: s.similarity,
+                        homes: (t.home_i, t.home_j),
+                        distance_m: t.baseline_m,
+                    })
+                    .collect();
+                MeasureCalibration::of(&pairs, home_names, config)
             })
             .transpose()
             .with_context(|| format!("calibrating {}", scores.label))?;
@@ -163,14 +203,19 @@ impl EvaluatedMeasure {
                 pose_correct: None,
             })
             .collect();
-        let places = result.pairs.iter().map(|p| {
-            let same_home = dataset.home_of(p.lo()) == dataset.home_of(p.hi());
-            let distance_m = dataset
-                .camera_pose(p.lo())
-                .distance_m(&dataset.camera_pose(p.hi()));
-            (same_home, distance_m)
-        });
-        let calibration = MeasureCalibration::of(&result.scores, places, config)
+        let calibrated: Vec<CalibratedPair> = result
+            .pairs
+            .iter()
+            .zip(&result.scores)
+            .map(|(p, &probability)| CalibratedPair {
+                probability,
+                homes: (home(p.lo()).0, home(p.hi()).0),
+                distance_m: dataset
+                    .camera_pose(p.lo())
+                    .distance_m(&dataset.camera_pose(p.hi())),
+            })
+            .collect();
+        let calibration = MeasureCalibration::of(&calibrated, &homes, config)
             .context("calibrating FAB-MAP")?;
         Ok(Self {
             label: "FAB-MAP".into(),
