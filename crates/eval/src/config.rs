@@ -126,11 +126,19 @@ impl HomesimPreset {
 pub struct PairsConfig {
     /// Fraction of all unordered evaluation pairs drawn without replacement (default 0.1).
     pub fraction: f64,
+    /// Fraction of the training run's unordered pairs that train the LUTs,
+    /// the RANSAC sweep and the same-place models, drawn without
+    /// replacement (default 1.0: every pair, SPEC §4.3). Below 1, for
+    /// measuring how the learned measures depend on the training-set size.
+    pub training_fraction: f64,
 }
 
 impl Default for PairsConfig {
     fn default() -> Self {
-        Self { fraction: 0.1 }
+        Self {
+            fraction: 0.1,
+            training_fraction: 1.0,
+        }
     }
 }
 
@@ -416,6 +424,12 @@ fn validate(loaded: &LoadedConfig) -> Result<()> {
             config.pairs.fraction
         );
     }
+    if !(config.pairs.training_fraction > 0.0 && config.pairs.training_fraction <= 1.0) {
+        bail!(
+            "pairs.training_fraction: must be in (0, 1], got {}",
+            config.pairs.training_fraction
+        );
+    }
     if config.fabmap_protocol.every == 0 {
         bail!("fabmap_protocol.every: must be at least 1");
     }
@@ -539,16 +553,23 @@ mod tests {
     fn every_shipped_configuration_loads() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
         let mut names = Vec::new();
-        for entry in std::fs::read_dir(&dir).expect("configs/") {
-            let path = entry.expect("entry").path();
-            if path.extension().is_some_and(|e| e == "toml") {
-                let loaded = load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
-                names.push(loaded.config.name);
+        for folder in [dir.clone(), dir.join("experiments")] {
+            for entry in std::fs::read_dir(&folder).expect("configs/ and configs/experiments/") {
+                let path = entry.expect("entry").path();
+                if path.extension().is_some_and(|e| e == "toml") {
+                    let loaded =
+                        load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                    names.push(loaded.config.name);
+                }
             }
         }
         names.sort();
         assert!(names.contains(&"homes".to_string()), "{names:?}");
         assert!(names.contains(&"homes-seeds".to_string()), "{names:?}");
+        assert!(
+            names.contains(&"lut-training-1of9-kernel1".to_string()),
+            "{names:?}"
+        );
     }
 
     #[test]

@@ -60,6 +60,13 @@ pub struct LutConfig {
     pub min_baseline_m: f64,
     /// Definition of the z coordinate. Default `tan_elevation_atan2`.
     pub z_definition: ZDefinition,
+    /// Not in the chapter: the standard deviation of a Gaussian kernel
+    /// that smooths the training counts over neighbouring cells (circular
+    /// in x, y and z) before α is added, radians, in `[0, π/4]`; 0 (the
+    /// default, the chapter's table) smooths nothing. A kernel density
+    /// estimate: a fine table (N = 128, a few counts per cell) trades
+    /// resolution for less noise, the same width for every N.
+    pub kernel_rad: f64,
 }
 
 impl Default for LutConfig {
@@ -69,6 +76,7 @@ impl Default for LutConfig {
             alpha: 1.0,
             min_baseline_m: 0.1,
             z_definition: ZDefinition::TanElevationAtan2,
+            kernel_rad: 0.0,
         }
     }
 }
@@ -80,6 +88,43 @@ impl LutConfig {
             n_bins: 16,
             ..Self::default()
         }
+    }
+
+    /// The first field in which two configurations differ, with both
+    /// values printed: `(field, self's, other's)`.
+    pub(crate) fn first_difference(
+        &self,
+        other: &LutConfig,
+    ) -> Option<(&'static str, String, String)> {
+        let differ = |field, a: String, b: String| Some((field, a, b));
+        if self.n_bins != other.n_bins {
+            return differ("n_bins", self.n_bins.to_string(), other.n_bins.to_string());
+        }
+        if self.alpha.to_bits() != other.alpha.to_bits() {
+            return differ("alpha", self.alpha.to_string(), other.alpha.to_string());
+        }
+        if self.min_baseline_m.to_bits() != other.min_baseline_m.to_bits() {
+            return differ(
+                "min_baseline_m",
+                self.min_baseline_m.to_string(),
+                other.min_baseline_m.to_string(),
+            );
+        }
+        if self.z_definition != other.z_definition {
+            return differ(
+                "z_definition",
+                format!("{:?}", self.z_definition),
+                format!("{:?}", other.z_definition),
+            );
+        }
+        if self.kernel_rad.to_bits() != other.kernel_rad.to_bits() {
+            return differ(
+                "kernel_rad",
+                self.kernel_rad.to_string(),
+                other.kernel_rad.to_string(),
+            );
+        }
+        None
     }
 
     /// Checks every field's range; the error names the field.
@@ -96,6 +141,13 @@ impl LutConfig {
                 field: "alpha",
                 value: self.alpha.to_string(),
                 expected: "a finite count > 0",
+            });
+        }
+        if !(self.kernel_rad >= 0.0 && self.kernel_rad <= std::f64::consts::FRAC_PI_4) {
+            return Err(LutError::InvalidConfig {
+                field: "kernel_rad",
+                value: self.kernel_rad.to_string(),
+                expected: "an angle in [0, π/4] rad",
             });
         }
         if !(self.min_baseline_m.is_finite() && self.min_baseline_m >= 0.0) {
@@ -120,6 +172,7 @@ mod tests {
         assert_eq!(config.alpha, 1.0);
         assert_eq!(config.min_baseline_m, 0.1);
         assert_eq!(config.z_definition, ZDefinition::TanElevationAtan2);
+        assert_eq!(config.kernel_rad, 0.0);
         assert_eq!(config.validate(), Ok(()));
         assert_eq!(LutConfig::lut16().validate(), Ok(()));
     }
@@ -153,6 +206,13 @@ mod tests {
                 ..base
             }),
             "min_baseline_m"
+        );
+        assert_eq!(
+            field_of(LutConfig {
+                kernel_rad: 1.0,
+                ..base
+            }),
+            "kernel_rad"
         );
     }
 

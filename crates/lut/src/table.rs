@@ -1,12 +1,12 @@
 //! The trained table: `log h` over `(X, Y, Z)`, its header and its file
 //! format.
 //!
-//! # File layout (format version 2, all integers and floats little-endian)
+//! # File layout (format version 3, all integers and floats little-endian)
 //!
 //! | offset | size | field |
 //! |---|---|---|
 //! | 0 | 8 | magic `b"VSIMLUT\0"` |
-//! | 8 | 4 | format version, u32 (= 2) |
+//! | 8 | 4 | format version, u32 (= 3) |
 //! | 12 | 4 | N, u32 |
 //! | 16 | 4 | z definition tag, u32 (1 = `tan_elevation_atan2`, 2 = `elevation_atan2`) |
 //! | 20 | 8 | α, f64 |
@@ -15,8 +15,9 @@
 //! | 68 | 8 | training pairs used, u64 |
 //! | 76 | 8 | correspondences counted, u64 |
 //! | 84 | 8 | training pairs skipped by the baseline cut, u64 |
-//! | 92 | 8 N³ | counts, u64, index `(X · N + Y) · N + Z` |
-//! | 92 + 8 N³ | 4 | CRC-32 (IEEE) of all bytes before it |
+//! | 92 | 8 | smoothing kernel σ, radians, f64 |
+//! | 100 | 8 N³ | counts, u64, index `(X · N + Y) · N + Z` |
+//! | 100 + 8 N³ | 4 | CRC-32 (IEEE) of all bytes before it |
 //!
 //! The raw counts are stored, not `log h`: the file stays exact, and `log h`
 //! is recomputed on load by the same code that computed it after training.
@@ -24,7 +25,8 @@
 //! Version 2 has the layout of version 1; it was bumped when the vote moved
 //! from 16-bit to 8-bit levels, which changes scores by rounding, so that a
 //! file (or anything keyed on its bytes) from the 16-bit build is not taken
-//! for one of this build.
+//! for one of this build. Version 3 adds the kernel σ; a version 2 file is
+//! still read, as a table without a kernel (its scores are unchanged).
 
 use std::fmt;
 
@@ -33,8 +35,11 @@ use crate::{LutBinning, LutConfig, LutError, PoseBin, ZDefinition};
 /// The first eight bytes of a table file.
 pub const MAGIC: [u8; 8] = *b"VSIMLUT\0";
 /// The table file format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 2;
-const HEADER_LEN: usize = 92;
+pub const FORMAT_VERSION: u32 = 3;
+/// The previous version, still read (no kernel field).
+const FORMAT_VERSION_2: u32 = 2;
+const HEADER_LEN: usize = 100;
+const HEADER_LEN_2: usize = 92;
 const CHECKSUM_LEN: usize = 4;
 
 /// A stable hash identifying a training set, chosen by the caller (for
@@ -60,6 +65,8 @@ pub struct LutHeader {
     pub min_baseline_m: f64,
     /// The z definition.
     pub z_definition: ZDefinition,
+    /// The smoothing kernel σ, radians (0: none).
+    pub kernel_rad: f64,
     /// The caller's hash of the training set.
     pub training_hash: TrainingSetHash,
     /// Training pairs whose correspondences were counted.
@@ -78,6 +85,7 @@ impl LutHeader {
             alpha: self.alpha,
             min_baseline_m: self.min_baseline_m,
             z_definition: self.z_definition,
+            kernel_rad: self.kernel_rad,
         }
     }
 }
@@ -108,6 +116,8 @@ pub struct LutTable {
     pub(crate) header: LutHeader,
     /// `counts[(X · N + Y) · N + Z]`.
     counts: Vec<u64>,
+    /// The counts smoothed by the kernel, same index; `None` without one.
+    smoothed: Option<Vec<f64>>,
     /// `log h` as 8-bit costs, `cost = round((offset − log h) · scale)` in
     /// `0..=255` (the vote adds the level `−cost`), laid out as `[Z][R][E]`
     /// with `R = (−X) mod N` and `E = (Y − X) mod N`.
@@ -223,12 +233,17 @@ impl LutTable {
     pub(crate) fn from_counts(header: LutHeader, counts: Vec<u64>) -> Self {
         let n = usize::from(header.n_bins);
         debug_assert_eq!(counts.len(), n * n * n);
+        let smoothed = (header.kernel_rad > 0.0).then(|| smooth(&counts, n, header.kernel_rad));
+        let values: Vec<f64> = match &smoothed {
+            Some(values) => values.clone(),
+            None => counts.iter().map(|&c| c as f64).collect(),
+        };
         let log_total = log_total(&header);
-        let log_h = |count: u64| (count as f64 + header.alpha).ln() - log_total;
-        let max_count = counts.iter().copied().max().expect("N³ ≥ 8 counts");
-        let min_count = counts.iter().copied().min().expect("N³ ≥ 8 counts");
-        let offset = log_h(max_count);
-        let range = offset - log_h(min_count);
+        let log_h = |value: f64| (value + header.alpha).ln() - log_total;
+        let max_value = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let min_value = values.iter().copied().fold(f64::INFINITY, f64::min);
+        let offset = log_h(max_value);
+        let range = offset - log_h(min_value);
         // The largest power of two that maps the range onto 0..=255.
         let scale_log2 = if range > 0.0 {
             (f64::from(u8::MAX) / range)
@@ -252,7 +267,7 @@ impl LutTable {
         for x in 0..n {
             for y in 0..n {
                 for z in 0..n {
-                    let cost = ((offset - log_h(counts[(x * n + y) * n + z])) * scale).round();
+                    let cost = ((offset - log_h(values[(x * n + y) * n + z])) * scale).round();
                     // In [0, 255] by the choice of scale.
                     let cost = cost.clamp(0.0, f64::from(u8::MAX)) as u8;
                     let e = (y + n - x) % n;
@@ -279,6 +294,7 @@ impl LutTable {
         Self {
             header,
             counts,
+            smoothed,
             costs,
             pose_centres_rad,
             slab_stride,
@@ -330,11 +346,19 @@ impl LutTable {
         }
     }
 
-    /// `log h(X, Y, Z) = ln(count + α) − ln Σ(count + α)`, exact in f64;
+    /// `log h(X, Y, Z) = ln(count + α) − ln Σ(count + α)` (with the
+    /// kernel-smoothed count if the table has a kernel), exact in f64;
     /// `None` if a bin is not below N.
     pub fn log_h(&self, x: u16, y: u16, z: u16) -> Option<f64> {
         let count = self.count(x, y, z)?;
-        Some((count as f64 + self.header.alpha).ln() - log_total(&self.header))
+        let value = match &self.smoothed {
+            Some(values) => {
+                let n = usize::from(self.header.n_bins);
+                values[(usize::from(x) * n + usize::from(y)) * n + usize::from(z)]
+            }
+            None => count as f64,
+        };
+        Some((value + self.header.alpha).ln() - log_total(&self.header))
     }
 
     /// The fixed-point level (`−cost`) the vote adds for `(X, Y, Z)`.
@@ -358,39 +382,12 @@ impl LutTable {
         config: &LutConfig,
         training_hash: &TrainingSetHash,
     ) -> Result<(), LutError> {
-        let table = self.header.config();
-        let mismatch = |field, table: String, config: String| LutError::ConfigMismatch {
-            field,
-            table,
-            config,
-        };
-        if table.n_bins != config.n_bins {
-            return Err(mismatch(
-                "n_bins",
-                table.n_bins.to_string(),
-                config.n_bins.to_string(),
-            ));
-        }
-        if table.alpha.to_bits() != config.alpha.to_bits() {
-            return Err(mismatch(
-                "alpha",
-                table.alpha.to_string(),
-                config.alpha.to_string(),
-            ));
-        }
-        if table.min_baseline_m.to_bits() != config.min_baseline_m.to_bits() {
-            return Err(mismatch(
-                "min_baseline_m",
-                table.min_baseline_m.to_string(),
-                config.min_baseline_m.to_string(),
-            ));
-        }
-        if table.z_definition != config.z_definition {
-            return Err(mismatch(
-                "z_definition",
-                format!("{:?}", table.z_definition),
-                format!("{:?}", config.z_definition),
-            ));
+        if let Some((field, table, config)) = self.header.config().first_difference(config) {
+            return Err(LutError::ConfigMismatch {
+                field,
+                table,
+                config,
+            });
         }
         if self.header.training_hash != *training_hash {
             return Err(LutError::TrainingSetMismatch {
@@ -415,6 +412,7 @@ impl LutTable {
         bytes.extend_from_slice(&h.pairs.to_le_bytes());
         bytes.extend_from_slice(&h.correspondences.to_le_bytes());
         bytes.extend_from_slice(&h.skipped_pairs.to_le_bytes());
+        bytes.extend_from_slice(&h.kernel_rad.to_le_bytes());
         debug_assert_eq!(bytes.len(), HEADER_LEN);
         for count in &self.counts {
             bytes.extend_from_slice(&count.to_le_bytes());
@@ -443,12 +441,16 @@ impl LutTable {
             });
         }
         let version = u32::from_le_bytes(array(bytes, 8));
-        if version != FORMAT_VERSION {
-            return Err(LutError::UnsupportedVersion {
-                found: version,
-                expected: FORMAT_VERSION,
-            });
-        }
+        let header_len = match version {
+            FORMAT_VERSION => HEADER_LEN,
+            FORMAT_VERSION_2 => HEADER_LEN_2,
+            _ => {
+                return Err(LutError::UnsupportedVersion {
+                    found: version,
+                    expected: FORMAT_VERSION,
+                });
+            }
+        };
         let (content, stored) = bytes.split_at(bytes.len() - CHECKSUM_LEN);
         let found = u32::from_le_bytes(array(stored, 0));
         let computed = crc32fast::hash(content);
@@ -475,16 +477,22 @@ impl LutTable {
             pairs: u64::from_le_bytes(array(bytes, 68)),
             correspondences: u64::from_le_bytes(array(bytes, 76)),
             skipped_pairs: u64::from_le_bytes(array(bytes, 84)),
+            kernel_rad: if header_len == HEADER_LEN {
+                f64::from_le_bytes(array(bytes, 92))
+            } else {
+                0.0
+            },
         };
         header.config().validate()?;
         let n = usize::from(n_bins);
-        if bytes.len() != file_len(n) {
+        let expected_len = header_len + 8 * n * n * n + CHECKSUM_LEN;
+        if bytes.len() != expected_len {
             return Err(LutError::FileLength {
                 actual: bytes.len(),
-                expected: file_len(n),
+                expected: expected_len,
             });
         }
-        let counts: Vec<u64> = content[HEADER_LEN..]
+        let counts: Vec<u64> = content[header_len..]
             .chunks_exact(8)
             .map(|chunk| u64::from_le_bytes(array(chunk, 0)))
             .collect();
@@ -502,13 +510,48 @@ impl LutTable {
     }
 }
 
+/// The counts convolved with a circular Gaussian of σ = `kernel_rad` along
+/// each of the three axes in turn (bins of width 2π/N), truncated at 4σ
+/// and normalised, so the total is kept: a kernel density estimate of the
+/// histogram.
+fn smooth(counts: &[u64], n: usize, kernel_rad: f64) -> Vec<f64> {
+    let sigma_bins = kernel_rad * n as f64 / std::f64::consts::TAU;
+    let reach = ((4.0 * sigma_bins).ceil() as usize).min(n / 2);
+    let raw: Vec<f64> = (0..=reach)
+        .map(|d| (-0.5 * (d as f64 / sigma_bins).powi(2)).exp())
+        .collect();
+    // Offsets −reach..=reach; with reach = n/2 on even n the two ends are
+    // the same cell, so count it once.
+    let offsets: Vec<(usize, f64)> = (0..2 * reach + 1)
+        .map(|k| ((k + n - reach) % n, raw[k.abs_diff(reach)]))
+        .take(if 2 * reach + 1 > n { n } else { 2 * reach + 1 })
+        .collect();
+    let norm: f64 = offsets.iter().map(|o| o.1).sum();
+    let mut values: Vec<f64> = counts.iter().map(|&c| c as f64).collect();
+    let mut next = vec![0.0f64; values.len()];
+    // Strides of x, y and z in the index (X · N + Y) · N + Z.
+    for stride in [n * n, n, 1] {
+        for (cell, out) in next.iter_mut().enumerate() {
+            let position = (cell / stride) % n;
+            let base = cell - position * stride;
+            *out = offsets
+                .iter()
+                .map(|&(offset, w)| w * values[base + ((position + offset) % n) * stride])
+                .sum::<f64>()
+                / norm;
+        }
+        std::mem::swap(&mut values, &mut next);
+    }
+    values
+}
+
 /// `ln Σ(count + α) = ln(correspondences + α N³)`.
 fn log_total(header: &LutHeader) -> f64 {
     let cells = f64::from(header.n_bins).powi(3);
     (header.correspondences as f64 + header.alpha * cells).ln()
 }
 
-/// The length of a table file with N bins per axis.
+/// The length of a table file with N bins per axis (this format version).
 fn file_len(n: usize) -> usize {
     HEADER_LEN + 8 * n * n * n + CHECKSUM_LEN
 }

@@ -442,17 +442,89 @@ fn file_round_trip() {
     let table = random_table(12, 7);
     let bytes = table.to_bytes();
     assert_eq!(&bytes[..8], b"VSIMLUT\0");
-    assert_eq!(bytes.len(), 92 + 8 * 12 * 12 * 12 + 4);
+    assert_eq!(bytes.len(), 100 + 8 * 12 * 12 * 12 + 4);
     let loaded = LutTable::from_bytes(&bytes).expect("valid file");
     assert_eq!(loaded, table);
+}
+
+/// A version 2 file (the same layout without the kernel field) reads as a
+/// table without a kernel, with the same scores.
+#[test]
+fn a_version_two_file_reads_as_a_table_without_a_kernel() {
+    let table = random_table(8, 9);
+    let v3 = table.to_bytes();
+    let mut v2 = v3[..92].to_vec();
+    v2[8..12].copy_from_slice(&2u32.to_le_bytes());
+    v2.extend_from_slice(&v3[100..v3.len() - 4]);
+    let checksum = crc32fast::hash(&v2);
+    v2.extend_from_slice(&checksum.to_le_bytes());
+    let loaded = LutTable::from_bytes(&v2).expect("a version 2 file");
+    assert_eq!(loaded, table);
+}
+
+#[test]
+fn the_kernel_spreads_a_count_as_a_gaussian_and_keeps_the_total() {
+    let n = 16u16;
+    let width = TAU / f64::from(n);
+    let config = LutConfig {
+        n_bins: n,
+        kernel_rad: width,
+        ..LutConfig::default()
+    };
+    let mut trainer = LutTrainer::new(&config).expect("valid config");
+    // X = A_i − Φ, Y = A_j + Θ − Φ with Θ = Φ = 0 (pose bin centres at
+    // w/2): the count lands at (3, 5, 7).
+    let pose = RelativePose::new(0.5 * width, 0.5 * width);
+    let c = BinnedCorrespondence {
+        a_i: 3,
+        a_j: 5,
+        z: 7,
+    };
+    trainer.add_pair(&[c; 10], pose).expect("bins in range");
+    let table = trainer.finish(TrainingSetHash([1; 32]));
+    assert_eq!(table.count(3, 5, 7), Some(10));
+    // σ = one bin: weights exp(−d²/2) for d = −4..=4, normalised.
+    let weight = |d: f64| (-0.5 * d * d).exp();
+    let norm: f64 = (-4..=4).map(|d| weight(f64::from(d))).sum();
+    let total = (10.0 + f64::from(n).powi(3)).ln();
+    let smoothed =
+        |dx: f64, dy: f64, dz: f64| 10.0 * weight(dx) * weight(dy) * weight(dz) / norm.powi(3);
+    for (x, y, z, dx, dy, dz) in [
+        (3, 5, 7, 0.0, 0.0, 0.0),
+        (4, 5, 7, 1.0, 0.0, 0.0),
+        (3, 3, 7, 0.0, 2.0, 0.0),
+        (2, 6, 8, 1.0, 1.0, 1.0),
+    ] {
+        let expected = (smoothed(dx, dy, dz) + 1.0).ln() - total;
+        let got = table.log_h(x, y, z).expect("in range");
+        assert!(
+            (got - expected).abs() < 1e-12,
+            "({x}, {y}, {z}): {got} vs {expected}"
+        );
+    }
+    // Five bins away (beyond 4σ) nothing arrives: only α.
+    assert!((table.log_h(8, 5, 7).expect("in range") + total).abs() < 1e-12);
+    let mass: f64 = (0..n)
+        .flat_map(|x| (0..n).flat_map(move |y| (0..n).map(move |z| (x, y, z))))
+        .map(|(x, y, z)| table.log_h(x, y, z).expect("in range").exp())
+        .sum();
+    assert!((mass - 1.0).abs() < 1e-9, "h sums to {mass}");
+    let bytes = table.to_bytes();
+    assert_eq!(LutTable::from_bytes(&bytes).expect("valid"), table);
+    // A table with a kernel is not one without.
+    assert!(
+        table
+            .check_matches(&LutConfig::lut16(), &TrainingSetHash([1; 32]))
+            .is_err()
+    );
 }
 
 #[test]
 fn a_flipped_byte_is_detected() {
     let bytes = random_table(8, 8).to_bytes();
     // Every byte of the header and checksum, and a spread of count bytes.
-    let positions = (0..92)
-        .chain((92..bytes.len()).step_by(37))
+    let positions = (0..100)
+        .chain((100..bytes.len()).step_by(37))
         .chain(bytes.len() - 4..bytes.len());
     for position in positions {
         for mask in [0x01u8, 0x80] {
@@ -479,14 +551,14 @@ fn a_flipped_byte_is_detected() {
         LutTable::from_bytes(&bytes[..bytes.len() - 1]),
         Err(LutError::ChecksumMismatch { .. })
     ));
-    // Version 1 (the 16-bit build) is refused too.
-    for old in [1u8, 3] {
+    // Version 1 (the 16-bit build) and unknown versions are refused too.
+    for old in [1u8, 4] {
         let mut wrong_version = bytes.clone();
         wrong_version[8] = old;
         assert!(
             matches!(
                 LutTable::from_bytes(&wrong_version),
-                Err(LutError::UnsupportedVersion { found, expected: 2 }) if found == u32::from(old)
+                Err(LutError::UnsupportedVersion { found, expected: 3 }) if found == u32::from(old)
             ),
             "version {old}"
         );

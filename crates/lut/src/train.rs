@@ -93,32 +93,8 @@ impl LutTrainer {
     /// Adds another trainer's counts to this one's; both must have the same
     /// configuration.
     pub fn merge(&mut self, other: LutTrainer) -> Result<(), LutError> {
-        let mismatch =
-            |field, this: String, other: String| LutError::MergeMismatch { field, this, other };
-        let (a, b) = (self.config, other.config);
-        if a.n_bins != b.n_bins {
-            return Err(mismatch(
-                "n_bins",
-                a.n_bins.to_string(),
-                b.n_bins.to_string(),
-            ));
-        }
-        if a.alpha.to_bits() != b.alpha.to_bits() {
-            return Err(mismatch("alpha", a.alpha.to_string(), b.alpha.to_string()));
-        }
-        if a.min_baseline_m.to_bits() != b.min_baseline_m.to_bits() {
-            return Err(mismatch(
-                "min_baseline_m",
-                a.min_baseline_m.to_string(),
-                b.min_baseline_m.to_string(),
-            ));
-        }
-        if a.z_definition != b.z_definition {
-            return Err(mismatch(
-                "z_definition",
-                format!("{:?}", a.z_definition),
-                format!("{:?}", b.z_definition),
-            ));
+        if let Some((field, this, other)) = self.config.first_difference(&other.config) {
+            return Err(LutError::MergeMismatch { field, this, other });
         }
         for (mine, theirs) in self.counts.iter_mut().zip(&other.counts) {
             *mine += theirs;
@@ -153,6 +129,7 @@ impl LutTrainer {
             alpha: self.config.alpha,
             min_baseline_m: self.config.min_baseline_m,
             z_definition: self.config.z_definition,
+            kernel_rad: self.config.kernel_rad,
             training_hash,
             pairs: self.pairs,
             correspondences: self.correspondences,

@@ -215,8 +215,8 @@ impl EvaluatedMeasure {
                     .distance_m(&dataset.camera_pose(p.hi())),
             })
             .collect();
-        let calibration = MeasureCalibration::of(&calibrated, &homes, config)
-            .context("calibrating FAB-MAP")?;
+        let calibration =
+            MeasureCalibration::of(&calibrated, &homes, config).context("calibrating FAB-MAP")?;
         Ok(Self {
             label: "FAB-MAP".into(),
             poses: Poses::NotEstimated,

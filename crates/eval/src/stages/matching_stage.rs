@@ -22,12 +22,17 @@ use crate::stages::{Provenance, StageLog};
 pub struct PairSets {
     /// The sampled evaluation pairs, canonical order (all measures but FAB-MAP).
     pub evaluation: Vec<PairId>,
-    /// Every pair of the training runs (LUT training, the RANSAC sweep).
+    /// Every pair of the training runs, or the `training_fraction` sample of
+    /// them (LUT training, the RANSAC sweep, the same-place models).
     pub training: Vec<PairId>,
     /// Every k-th image of the evaluation runs, run after run, in temporal
     /// order (FAB-MAP's sequence).
     pub fabmap_sequence: Vec<ImageId>,
 }
+
+/// Mixed into the run's seed for the sample of training pairs, so that it is
+/// drawn independently of the evaluation pairs ("training" in ASCII).
+const TRAINING_SAMPLE_SALT: u64 = 0x7472_6169_6e69_6e67;
 
 /// Builds the pair lists from the dataset's runs.
 pub fn pair_sets(
@@ -45,6 +50,13 @@ pub fn pair_sets(
             RunRole::Evaluation => {
                 fabmap_sequence.extend(correspondences::every_kth(&images, fabmap_every)?);
                 evaluation_images.extend(images);
+            }
+            RunRole::Training if config.training_fraction < 1.0 => {
+                training.extend(correspondences::sample_pairs(
+                    &images,
+                    config.training_fraction,
+                    seed ^ TRAINING_SAMPLE_SALT,
+                )?)
             }
             RunRole::Training => training.extend(correspondences::all_pairs(&images)),
         }

@@ -16,9 +16,9 @@ use crate::stages::scoring::{
 };
 use crate::stages::{Provenance, StageLog};
 
-/// Format version of the cached tables and sweeps (2: the `lut` crate's
-/// 8-bit table, its file format 2).
-const TRAINING_VERSION: u32 = 2;
+/// Format version of the cached tables and sweeps (3: the `lut` crate's
+/// file format 3, with the kernel).
+const TRAINING_VERSION: u32 = 3;
 
 /// Version of the same-place training (its samples, fit and held-out
 /// weights); its scores are keyed by the model's content.
