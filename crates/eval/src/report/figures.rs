@@ -67,13 +67,22 @@ pub fn write_png(path: &Path, image: &image::RgbImage) -> Result<()> {
 
 /// A colour per series, readable on white and in grey print.
 pub fn series_colour(index: usize) -> RGBColor {
-    const PALETTE: [RGBColor; 6] = [
+    // Okabe and Ito's colour-blind-safe colours first (without the yellow,
+    // faint on white), then darker ones, so that the eleven measures of the
+    // default list and a reference line all differ.
+    const PALETTE: [RGBColor; 12] = [
         RGBColor(0, 0, 0),
         RGBColor(213, 94, 0),
         RGBColor(0, 114, 178),
         RGBColor(0, 158, 115),
         RGBColor(204, 121, 167),
         RGBColor(230, 159, 0),
+        RGBColor(86, 180, 233),
+        RGBColor(120, 120, 120),
+        RGBColor(140, 81, 10),
+        RGBColor(0, 60, 120),
+        RGBColor(120, 120, 0),
+        RGBColor(170, 0, 60),
     ];
     PALETTE[index % PALETTE.len()]
 }
