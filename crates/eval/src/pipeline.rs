@@ -131,21 +131,8 @@ pub fn run_loaded(
                 measures.push(Box::new(measure));
             }
             MeasureKind::Lut { bins, posterior } => {
-                let mut lut_config = config.lut;
-                lut_config.n_bins = bins;
-                let mut measure = training_stage::train_lut(&lut_config, &training, &mut log)?;
-                measure.posterior = posterior;
-                measure.window_rad = config.lut_posteriors.rotation_window_rad;
-                measure.prior = config.lut_posteriors.same_place_prior;
-                if posterior.is_same_place() {
-                    measure.same_place = Some(training_stage::train_same_place(
-                        &measure,
-                        &config.evaluation,
-                        config.lut_posteriors.chance_alpha,
-                        &training,
-                        &mut log,
-                    )?);
-                }
+                let measure =
+                    training_stage::lut_measure(config, bins, posterior, &training, &mut log)?;
                 if tables.iter().all(|t| t.n_bins() != bins) {
                     tables.push(measure.table.clone());
                 }

@@ -180,8 +180,9 @@ pub fn bin_keypoints(
         .context("binning keypoint bearings for the LUT")
 }
 
-/// Eq. 4.5: the posterior of the best pose bin of the learned likelihood,
-/// ranked by the log-odds λ.
+/// A LUT measure: a trained table and the posterior its similarity is.
+/// Every posterior is ranked by its log-odds, which orders as the posterior
+/// does without saturating.
 pub struct LutMeasure {
     /// The trained table.
     pub table: lut::LutTable,
@@ -189,16 +190,42 @@ pub struct LutMeasure {
     pub table_key: CacheKey,
     /// Each image's keypoints binned once (azimuth bin, elevation term).
     pub keypoint_bins: Vec<Vec<lut::KeypointBin>>,
-    /// Which posterior is the similarity.
-    pub posterior: LutPosterior,
-    /// The half-width of the rotation window of [`LutPosterior::RotationWindow`],
-    /// radians.
-    pub window_rad: f64,
-    /// The same-place model of [`LutPosterior::SamePlace`] and a key over
-    /// its content.
-    pub same_place: Option<(lut::SamePlaceModel, CacheKey)>,
-    /// Where the same-place probability's prior comes from.
-    pub prior: SamePlacePrior,
+    /// Which posterior is the similarity, with what it needs.
+    pub similarity: LutSimilarity,
+}
+
+/// The posterior of a LUT measure ([`LutPosterior`]) with its settings.
+pub enum LutSimilarity {
+    /// Eq. 4.5, the best (θ, φ) bin.
+    BestBin,
+    /// The best rotation bin, φ summed out (`-rot`).
+    BestRotation,
+    /// The best rotation window `±half_width_rad` (`-win`).
+    RotationWindow {
+        /// δ, radians.
+        half_width_rad: f64,
+    },
+    /// The same-place probability (`-same`).
+    SamePlace {
+        /// The trained model.
+        model: lut::SamePlaceModel,
+        /// A key over its content.
+        model_key: CacheKey,
+        /// Where its prior comes from.
+        prior: SamePlacePrior,
+    },
+}
+
+impl LutSimilarity {
+    /// The configuration's posterior.
+    fn posterior(&self) -> LutPosterior {
+        match self {
+            LutSimilarity::BestBin => LutPosterior::BestBin,
+            LutSimilarity::BestRotation => LutPosterior::BestRotation,
+            LutSimilarity::RotationWindow { .. } => LutPosterior::RotationWindow,
+            LutSimilarity::SamePlace { .. } => LutPosterior::SamePlace,
+        }
+    }
 }
 
 impl LutMeasure {
@@ -206,6 +233,7 @@ impl LutMeasure {
     pub fn new(
         table: lut::LutTable,
         table_key: CacheKey,
+        similarity: LutSimilarity,
         features: &ImageFeatures,
     ) -> Result<Self> {
         let keypoint_bins = bin_keypoints(&table.binning(), features)?;
@@ -213,10 +241,7 @@ impl LutMeasure {
             table,
             table_key,
             keypoint_bins,
-            posterior: LutPosterior::BestBin,
-            window_rad: std::f64::consts::PI / 16.0,
-            same_place: None,
-            prior: SamePlacePrior::Adapted,
+            similarity,
         })
     }
 
@@ -239,7 +264,8 @@ impl LutMeasure {
 
 impl PairMeasure for LutMeasure {
     fn label(&self) -> String {
-        format!("LUT{}{}", self.table.n_bins(), self.posterior.suffix())
+        let suffix = self.similarity.posterior().suffix();
+        format!("LUT{}{suffix}", self.table.n_bins())
     }
     fn estimates_pose(&self) -> bool {
         true
@@ -248,32 +274,29 @@ impl PairMeasure for LutMeasure {
         true
     }
     fn key(&self) -> CacheKey {
-        match (self.posterior, &self.same_place) {
-            (LutPosterior::BestBin | LutPosterior::BestRotation, _) => {
-                CacheKey::new("measure-lut", 2, &self.posterior, &[&self.table_key])
+        let posterior = self.similarity.posterior();
+        match &self.similarity {
+            LutSimilarity::BestBin | LutSimilarity::BestRotation => {
+                CacheKey::new("measure-lut", 2, &posterior, &[&self.table_key])
             }
-            (LutPosterior::RotationWindow, _) => CacheKey::new(
+            LutSimilarity::RotationWindow { half_width_rad } => CacheKey::new(
                 "measure-lut",
                 3,
-                &(self.posterior, self.window_rad),
+                &(posterior, half_width_rad),
                 &[&self.table_key],
             ),
-            (LutPosterior::SamePlace, Some((_, model_key))) => CacheKey::new(
-                "measure-lut",
-                2,
-                &self.posterior,
-                &[&self.table_key, model_key],
-            ),
-            (LutPosterior::SamePlace, None) => {
-                unreachable!("a same-place measure is built with its model")
+            LutSimilarity::SamePlace { model_key, .. } => {
+                CacheKey::new("measure-lut", 2, &posterior, &[&self.table_key, model_key])
             }
         }
     }
     fn adjust(&self, scores: &mut [PairScore]) -> Option<PriorChoice> {
-        let (model, _) = self.same_place.as_ref()?;
+        let LutSimilarity::SamePlace { model, prior, .. } = &self.similarity else {
+            return None;
+        };
         let probability = |log_odds: f64| 1.0 / (1.0 + (-log_odds).exp());
         let training = model.log_prior_odds;
-        let used = match self.prior {
+        let used = match prior {
             SamePlacePrior::Training => training,
             SamePlacePrior::Adapted => {
                 let ratios: Vec<f64> = scores.iter().map(|s| s.rank_score - training).collect();
@@ -297,8 +320,8 @@ impl PairMeasure for LutMeasure {
         }
         BUFFERS.with_borrow_mut(|(binned, scratch)| {
             self.binned_into(input, binned);
-            match self.posterior {
-                LutPosterior::BestBin => {
+            match &self.similarity {
+                LutSimilarity::BestBin => {
                     let score = self
                         .table
                         .score_into(binned, scratch)
@@ -309,7 +332,7 @@ impl PairMeasure for LutMeasure {
                         theta_rad: Some(score.pose.theta_rad),
                     }
                 }
-                LutPosterior::BestRotation => {
+                LutSimilarity::BestRotation => {
                     let score = self
                         .table
                         .score_rotation_into(binned, scratch)
@@ -320,10 +343,10 @@ impl PairMeasure for LutMeasure {
                         theta_rad: Some(score.theta_rad),
                     }
                 }
-                LutPosterior::RotationWindow => {
+                LutSimilarity::RotationWindow { half_width_rad } => {
                     let score = self
                         .table
-                        .score_window_into(binned, self.window_rad, scratch)
+                        .score_window_into(binned, *half_width_rad, scratch)
                         .expect("the window was validated with the configuration");
                     PairScore {
                         rank_score: score.log_odds,
@@ -331,11 +354,7 @@ impl PairMeasure for LutMeasure {
                         theta_rad: Some(score.theta_rad),
                     }
                 }
-                LutPosterior::SamePlace => {
-                    let (model, _) = self
-                        .same_place
-                        .as_ref()
-                        .expect("a same-place measure is built with its model");
+                LutSimilarity::SamePlace { model, .. } => {
                     let pose = self
                         .table
                         .score_into(binned, scratch)

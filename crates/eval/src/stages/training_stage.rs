@@ -8,11 +8,12 @@ use dataset::{BearingPair, Dataset, PairId};
 use rayon::prelude::*;
 
 use crate::cache::{Blob, Cache, CacheKey, read_blob, write_blob};
+use crate::config::LutPosterior;
 use crate::config::RansacSection;
 use crate::progress;
 use crate::stages::features_stage::ImageFeatures;
 use crate::stages::scoring::{
-    LutMeasure, PairInput, PairTruth, bin_keypoints, matches_of, pair_truth,
+    LutMeasure, LutSimilarity, PairInput, PairTruth, bin_keypoints, matches_of, pair_truth,
 };
 use crate::stages::{Provenance, StageLog};
 
@@ -38,12 +39,52 @@ pub struct TrainingData<'a> {
     pub cache: &'a Cache,
 }
 
-/// Trains (or loads) the LUT of `config` on every ordered training pair.
-pub fn train_lut(
-    config: &lut::LutConfig,
+/// The LUT measure `LUT<bins>` with `posterior`: its table trained (or
+/// loaded), and for the same-place probability its model.
+pub fn lut_measure(
+    config: &crate::config::EvalConfig,
+    bins: u16,
+    posterior: LutPosterior,
     data: &TrainingData<'_>,
     log: &mut StageLog,
 ) -> Result<LutMeasure> {
+    let lut_config = lut::LutConfig {
+        n_bins: bins,
+        ..config.lut
+    };
+    let (table, table_key) = train_lut(&lut_config, data, log)?;
+    let posteriors = &config.lut_posteriors;
+    let similarity = match posterior {
+        LutPosterior::BestBin => LutSimilarity::BestBin,
+        LutPosterior::BestRotation => LutSimilarity::BestRotation,
+        LutPosterior::RotationWindow => LutSimilarity::RotationWindow {
+            half_width_rad: posteriors.rotation_window_rad,
+        },
+        LutPosterior::SamePlace => {
+            let (model, model_key) = train_same_place(
+                (&table, &table_key),
+                &config.evaluation,
+                posteriors.chance_alpha,
+                data,
+                log,
+            )?;
+            LutSimilarity::SamePlace {
+                model,
+                model_key,
+                prior: posteriors.same_place_prior,
+            }
+        }
+    };
+    LutMeasure::new(table, table_key, similarity, data.features)
+}
+
+/// Trains (or loads) the LUT of `config` on every ordered training pair;
+/// the table and a key over its content.
+fn train_lut(
+    config: &lut::LutConfig,
+    data: &TrainingData<'_>,
+    log: &mut StageLog,
+) -> Result<(lut::LutTable, CacheKey)> {
     let TrainingData {
         dataset,
         store,
@@ -80,9 +121,8 @@ pub fn train_lut(
             (table, Provenance::Computed)
         }
     };
-    let measure = LutMeasure::new(table, key, features)?;
     log.finish(&stage, started, provenance);
-    Ok(measure)
+    Ok((table, key))
 }
 
 fn train(
@@ -226,8 +266,8 @@ impl<'a> TrainingPass<'a> {
 /// pairs teach the chance-match model), and left out in between. Its two
 /// likelihood ratios are then calibrated on held-out pairs
 /// (`cross_fitted_weights`).
-pub fn train_same_place(
-    lut: &LutMeasure,
+fn train_same_place(
+    (table, table_key): (&lut::LutTable, &CacheKey),
     places: &metrics::MetricsConfig,
     chance_alpha: f64,
     data: &TrainingData<'_>,
@@ -241,7 +281,7 @@ pub fn train_same_place(
         cache,
     } = *data;
     let started = log.start();
-    let stage = format!("LUT{} same-place training", lut.table.n_bins());
+    let stage = format!("LUT{} same-place training", table.n_bins());
     let key = CacheKey::new(
         "same-place",
         SAME_PLACE_VERSION,
@@ -250,12 +290,12 @@ pub fn train_same_place(
             places.other_place_radius_m,
             chance_alpha,
         ),
-        &[&lut.table_key, store_key],
+        &[table_key, store_key],
     );
     let path = cache.entry_dir("same-place", &key)?.join("model.json");
     match read_blob(&path)? {
         Blob::Valid(bytes) => match serde_json::from_slice::<lut::SamePlaceModel>(&bytes) {
-            Ok(model) if model.n_bins() == lut.table.n_bins() => {
+            Ok(model) if model.n_bins() == table.n_bins() => {
                 log.finish(&stage, started, Provenance::FromCache);
                 return Ok((model, CacheKey::of_bytes(&bytes)));
             }
@@ -270,7 +310,7 @@ pub fn train_same_place(
         ),
         Blob::Missing => {}
     }
-    let pass = TrainingPass::new(lut.table.binning(), dataset, store, features)?;
+    let pass = TrainingPass::new(table.binning(), dataset, store, features)?;
     let context = || format!("{stage} on {} training pairs", store.pairs().len());
     let model = pass
         .fold(
@@ -284,8 +324,8 @@ pub fn train_same_place(
         )?
         .finish(chance_alpha)
         .with_context(context)?;
-    let fit = cross_fitted_weights(&pass, lut.table.header(), places, chance_alpha)
-        .with_context(context)?;
+    let fit =
+        cross_fitted_weights(&pass, table.header(), places, chance_alpha).with_context(context)?;
     let model = match fit {
         Some(fit) => model.with_fit(fit),
         None => {
