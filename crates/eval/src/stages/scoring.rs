@@ -207,8 +207,9 @@ pub enum LutSimilarity {
     },
     /// The same-place probability (`-same`).
     SamePlace {
-        /// The trained model.
-        model: lut::SamePlaceModel,
+        /// The trained model (boxed: it is much larger than the other
+        /// variants).
+        model: Box<lut::SamePlaceModel>,
         /// A key over its content.
         model_key: CacheKey,
         /// Where its prior comes from.

@@ -69,7 +69,7 @@ pub fn lut_measure(
                 log,
             )?;
             LutSimilarity::SamePlace {
-                model,
+                model: Box::new(model),
                 model_key,
                 prior: posteriors.same_place_prior,
             }
