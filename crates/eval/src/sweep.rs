@@ -15,6 +15,7 @@ use serde::Serialize;
 
 use crate::config::{DatasetSource, LoadedConfig};
 use crate::pipeline;
+use crate::report::tables::CALIBRATION_MIN_PAIRS;
 use crate::report::{MeasureSummary, Summary};
 
 /// What a sweep found.
@@ -51,6 +52,10 @@ pub struct SweptMeasure {
     pub cross_home: Spread,
     /// K per seed (it follows the number of same-home pairs).
     pub k: Vec<u64>,
+    /// For a probabilistic measure, per seed: the same-place Brier score
+    /// and the largest reliability gap over the bins with at least
+    /// [`CALIBRATION_MIN_PAIRS`] pairs.
+    pub same_place_calibration: Option<Vec<(f64, Option<f64>)>>,
 }
 
 /// Median (the mean of the middle two for an even count) and range.
@@ -170,6 +175,14 @@ pub fn summarise(name: &str, seeds: &[u64], summaries: &[Summary]) -> SeedSweep 
                     .unwrap_or((0, 0, 0))
             };
             let rows: Vec<(u64, u64, u64)> = summaries.iter().map(of_seed).collect();
+            let calibration: Option<Vec<(f64, Option<f64>)>> = summaries
+                .iter()
+                .map(|s| {
+                    let m = all_measures(s).into_iter().find(|m| &m.label == label)?;
+                    let c = &m.calibration.as_ref()?.same_place;
+                    Some((c.brier, c.max_gap(CALIBRATION_MIN_PAIRS)))
+                })
+                .collect();
             let onsets: Vec<u64> = rows.iter().map(|r| r.0).collect();
             let cross: Vec<u64> = rows.iter().map(|r| r.1).collect();
             SweptMeasure {
@@ -179,6 +192,7 @@ pub fn summarise(name: &str, seeds: &[u64], summaries: &[Summary]) -> SeedSweep 
                 onsets,
                 cross_home_top_k: cross,
                 k: rows.iter().map(|r| r.2).collect(),
+                same_place_calibration: calibration,
             }
         })
         .collect();
@@ -254,6 +268,30 @@ pub fn markdown(s: &SeedSweep) -> String {
             ordering.join(" > "),
             if *same { "yes" } else { "no" }
         ));
+    }
+    let calibrated: Vec<_> = s
+        .measures
+        .iter()
+        .filter_map(|m| Some((&m.label, m.same_place_calibration.as_ref()?)))
+        .collect();
+    if !calibrated.is_empty() {
+        out.push_str(&format!(
+            "\n## Same-place calibration per seed\n\nBrier score / the largest gap between \
+             observed and predicted over the reliability bins with at least \
+             {CALIBRATION_MIN_PAIRS} pairs.\n\n| measure | {} |\n|---|{}\n",
+            seeds.join(" | "),
+            "---|".repeat(seeds.len())
+        ));
+        for (label, per_seed) in calibrated {
+            let cells: Vec<String> = per_seed
+                .iter()
+                .map(|(brier, gap)| {
+                    let gap = gap.map_or("–".to_string(), |g| format!("{g:.3}"));
+                    format!("{brier:.4} / {gap}")
+                })
+                .collect();
+            out.push_str(&format!("| {label} | {} |\n", cells.join(" | ")));
+        }
     }
     out.push_str("\n## Every two measures: seeds in which each had the larger onset\n\n| A | B | A first | B first | equal |\n|---|---|---|---|---|\n");
     for p in &s.pairwise {
