@@ -128,7 +128,7 @@ pub struct PairsConfig {
     pub fraction: f64,
     /// Fraction of the training run's unordered pairs that train the LUTs,
     /// the RANSAC sweep and the same-place models, drawn without
-    /// replacement (default 1.0: every pair, SPEC §4.3). Below 1, for
+    /// replacement (default 1.0: every pair, as the chapter's LUT). Below 1, for
     /// measuring how the learned measures depend on the training-set size.
     pub training_fraction: f64,
 }

@@ -283,8 +283,10 @@ pub struct MatchCountModel {
 }
 
 impl MatchCountModel {
-    /// Fits every cell with at least `min_pairs` pairs (none, for a short
-    /// training run: then the count is no evidence anywhere).
+    /// Fits every cell with at least `min_pairs` pairs whose law has a
+    /// finite maximum (not all without matches, not all matched); the
+    /// others get no law. For a short training run that can be every cell:
+    /// then the count is no evidence anywhere.
     pub fn fit(samples: &MatchCountSamples, min_pairs: u64) -> Self {
         let mut laws: Vec<Option<BetaBinomial>> = vec![None; FEATURE_BINS * FEATURE_BINS];
         let mut pairs = vec![0; FEATURE_BINS * FEATURE_BINS];

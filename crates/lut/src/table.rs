@@ -90,8 +90,8 @@ impl LutHeader {
     }
 }
 
-/// How the training counts fill a table (SPEC §4.3's `h = (count + α) /
-/// Σ(count + α)`).
+/// How the training counts fill a table (with `h = (count + α) / Σ(count +
+/// α)`).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct TableOccupancy {
     /// `N³`.

@@ -364,8 +364,8 @@ fn add_same_place_pair(
 }
 
 /// Adds both orders of a pair to a LUT trainer at its ground-truth pose,
-/// unless its baseline is below the table's cut (SPEC §4.3: every ordered
-/// pair).
+/// unless its baseline is below the table's cut (every ordered pair, see
+/// the `lut` crate's documentation).
 fn add_lut_pair(
     trainer: &mut lut::LutTrainer,
     pair: &BinnedTrainingPair<'_>,
