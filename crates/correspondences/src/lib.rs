@@ -2,10 +2,10 @@
 //! descriptor matcher, and a chunked on-disk store of the matches of millions
 //! of pairs.
 //!
-//! * Pair lists (SPEC §5): [`all_pairs`] for the training run,
+//! * Pair lists (docs/design.md §5): [`all_pairs`] for the training run,
 //!   [`sample_pairs`] (a seeded uniform 10 % sample without replacement of
 //!   all pairs of the evaluation run) and [`every_kth`] (FAB-MAP's subset).
-//! * Matching (SPEC §3; chapter §4.2.1: the `n_ij` point correspondences
+//! * Matching (docs/design.md §3; chapter §4.2.1: the `n_ij` point correspondences
 //!   behind Eq. 4.1 and every later measure): inputs are two
 //!   [`DescriptorSet`]s (row-major f32 descriptors, e.g. `surf32`), output the
 //!   one-to-one [`Match`]es that pass Lowe's ratio test (0.8) and the mutual

@@ -80,7 +80,7 @@ impl<'a> DescriptorSet<'a> {
     }
 }
 
-/// How descriptors are matched (SPEC §3, "Matching").
+/// How descriptors are matched (docs/design.md §3, "Matching").
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MatchConfig {

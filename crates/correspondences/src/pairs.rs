@@ -1,4 +1,4 @@
-//! Pair lists (SPEC §5, "Pairs"): all pairs, a seeded uniform sample, and the
+//! Pair lists (docs/design.md §5, "Pairs"): all pairs, a seeded uniform sample, and the
 //! every-k-th image subset for FAB-MAP.
 
 use dataset::{ImageId, PairId};
@@ -47,7 +47,7 @@ fn uniform_below(rng: &mut Pcg64, bound: u64) -> u64 {
 
 /// A uniform sample without replacement of exactly `⌊fraction · n(n−1)/2⌋`
 /// (the product taken in f64) of the unordered pairs of the (deduplicated)
-/// images, sorted by `(lo, hi)`. SPEC §5: `fraction = 0.1`, a fixed seed.
+/// images, sorted by `(lo, hi)`. docs/design.md §5: `fraction = 0.1`, a fixed seed.
 ///
 /// Selection sampling (Knuth, TAOCP vol. 2, §3.4.2, Algorithm S): the pairs
 /// are visited in canonical order and the `t`-th (from 0) is taken with

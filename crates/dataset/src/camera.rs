@@ -1,4 +1,4 @@
-//! Camera models: pixels to bearings and back (SPEC §1).
+//! Camera models: pixels to bearings and back (docs/design.md §1).
 //!
 //! Pixel coordinates are continuous `(u, v)` = (column, row) with the centre
 //! of pixel `(c, r)` at `(c, r)` exactly (OpenCV's convention), so a

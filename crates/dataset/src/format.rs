@@ -1,4 +1,4 @@
-//! The dataset folder format (HOMESIM.md §5), shared by rendered and real
+//! The dataset folder format (README.md, "The dataset format"), shared by rendered and real
 //! recordings.
 //!
 //! A dataset is a folder holding

@@ -1,4 +1,4 @@
-//! Frames, world poses, relative planar poses and bearings (SPEC §1).
+//! Frames, world poses, relative planar poses and bearings (docs/design.md §1).
 //!
 //! Robot/camera frame: x forward, y left, z up. The camera axis is vertical
 //! and the robot moves on a plane, so a relative pose has two observable
@@ -36,7 +36,7 @@ impl WorldPose {
     }
 }
 
-/// The relative planar pose of image j with respect to image i (SPEC §1).
+/// The relative planar pose of image j with respect to image i (docs/design.md §1).
 ///
 /// `R = Rz(theta)` and `t = rho (cos phi, sin phi, 0)` in i's frame; the scale
 /// `rho` is not observable from bearings. Both angles are in `[-π, π)`.

@@ -1,9 +1,9 @@
 //! The data every stage shares: image and pair ids, world and relative
 //! poses, bearings, camera models, and the dataset folder format
-//! (HOMESIM.md §5) through which rendered and real recordings enter the
+//! (README.md, "The dataset format") through which rendered and real recordings enter the
 //! pipeline alike.
 //!
-//! Frames follow SPEC §1: robot/camera x forward, y left, z up; azimuth
+//! Frames follow docs/design.md §1: robot/camera x forward, y left, z up; azimuth
 //! counter-clockwise seen from above; relative pose `(theta, phi)` of image j
 //! in image i's frame.
 //!

@@ -1,5 +1,5 @@
 //! The dataset folder format: a round trip and every bad input of
-//! HOMESIM.md §5, each checked for the specific error.
+//! README.md, "The dataset format", each checked for the specific error.
 
 use std::fs;
 use std::path::Path;

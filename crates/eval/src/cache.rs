@@ -1,4 +1,4 @@
-//! The on-disk cache shared by every stage (STYLE.md, "Caching").
+//! The on-disk cache shared by every stage.
 //!
 //! Each stage's output is stored under `<cache>/<stage>/<key>/`, where the
 //! key is a stable hash of the stage name, a format version, the stage's

@@ -24,13 +24,13 @@ pub struct EvalConfig {
     pub seed: u64,
     /// Where the images come from.
     pub dataset: DatasetSource,
-    /// SURF detection and description (SPEC §3).
+    /// SURF detection and description (docs/design.md §3).
     #[serde(default)]
     pub features: features::SurfConfig,
-    /// Descriptor matching (SPEC §3).
+    /// Descriptor matching (docs/design.md §3).
     #[serde(default)]
     pub matching: correspondences::MatchConfig,
-    /// Which pairs are evaluated (SPEC §5).
+    /// Which pairs are evaluated (docs/design.md §5).
     #[serde(default)]
     pub pairs: PairsConfig,
     /// The measures to evaluate, in report order.
@@ -45,13 +45,13 @@ pub struct EvalConfig {
     /// The LUT posteriors that are not in the chapter (`-win`, `-same`).
     #[serde(default)]
     pub lut_posteriors: LutPosteriorSection,
-    /// FAB-MAP 2.0 (SPEC §4.4).
+    /// FAB-MAP 2.0 (docs/design.md §4.4).
     #[serde(default)]
     pub fabmap: fabmap::FabmapConfig,
     /// Which images FAB-MAP sees and how its vocabulary is learned.
     #[serde(default)]
     pub fabmap_protocol: FabmapProtocol,
-    /// Metrics of the evaluation (SPEC §5).
+    /// Metrics of the evaluation (docs/design.md §5).
     #[serde(default)]
     pub evaluation: metrics::MetricsConfig,
     /// What the report shows.
@@ -120,7 +120,7 @@ impl HomesimPreset {
     }
 }
 
-/// Which pairs are evaluated (SPEC §5).
+/// Which pairs are evaluated (docs/design.md §5).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PairsConfig {
@@ -142,7 +142,7 @@ impl Default for PairsConfig {
     }
 }
 
-/// FAB-MAP's protocol (SPEC §4.4, chapter §4.4.3).
+/// FAB-MAP's protocol (docs/design.md §4.4, chapter §4.4.3).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FabmapProtocol {

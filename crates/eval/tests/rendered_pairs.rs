@@ -1,4 +1,4 @@
-//! The stages together on rendered images (HOMESIM.md §4, issue 3): SURF
+//! The stages together on rendered images (docs/homes.md §6, issue 3): SURF
 //! matches between panoramas a few tens of centimetres apart mostly satisfy
 //! the planar epipolar constraint of the ground-truth pose; panoramas of
 //! different homes give few matches; and the fast matcher returns exactly

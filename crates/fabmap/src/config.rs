@@ -7,7 +7,7 @@ use crate::inference::{BayesModel, DetectorModel, FabmapVersion};
 use crate::vocabulary::VocabularyConfig;
 
 /// FAB-MAP settings; the defaults are openFABMAP's as used for the
-/// reference fixtures (SPEC §4.4).
+/// reference fixtures (docs/design.md §4.4).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FabmapConfig {

@@ -1,4 +1,4 @@
-//! FAB-MAP, the chapter's fourth similarity measure (§4.4.3; SPEC §4.4):
+//! FAB-MAP, the chapter's fourth similarity measure (§4.4.3; docs/design.md §4.4):
 //! appearance-only place recognition over bags of visual words, computed
 //! exactly as openFABMAP computes it (Cummins and Newman 2008, 2009;
 //! openFABMAP by Glover and Maddern).

@@ -29,7 +29,7 @@ pub enum VocabularyConfig {
     /// Vassilvitskii 2007), seeded.
     #[serde(rename = "kmeans")]
     KMeans {
-        /// Number of words k. Default 2000 (SPEC §4.4).
+        /// Number of words k. Default 2000 (docs/design.md §4.4).
         #[serde(default = "default_k")]
         k: usize,
         /// Upper bound on Lloyd iterations. Default 100.

@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::FeaturesError;
 
-/// Which SURF descriptor to compute (SPEC §3).
+/// Which SURF descriptor to compute (docs/design.md §3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum DescriptorKind {
@@ -70,7 +70,7 @@ pub struct SurfConfig {
     /// coarsest step `initial_step · 2^(octaves−1)`.
     pub initial_step: u32,
     /// Upright SURF (no orientation; image "up" is stable because the camera
-    /// axis is vertical, SPEC §3). Default true. False: oriented SURF.
+    /// axis is vertical, docs/design.md §3). Default true. False: oriented SURF.
     pub upright: bool,
     /// Descriptor variant. Default `surf32`.
     pub descriptor: DescriptorKind,

@@ -119,7 +119,7 @@ pub(crate) fn orientation(ii: &Integral, kp: &Candidate, weights: &DescriptorWei
 /// rotated into the window's frame and weighted by a Gaussian (σ = 3.3s),
 /// summed per sub-region. `Surf64`: 4×4 sub-regions × (Σdx, Σdy, Σ|dx|,
 /// Σ|dy|). `Surf128` (the paper's extended SURF) and `Surf32` (2×2
-/// sub-regions, SPEC §3): per sub-region (Σdx | dy<0, Σdx | dy≥0,
+/// sub-regions, docs/design.md §3): per sub-region (Σdx | dy<0, Σdx | dy≥0,
 /// Σ|dx| | dy<0, Σ|dx| | dy≥0, Σdy | dx<0, Σdy | dx≥0, Σ|dy| | dx<0,
 /// Σ|dy| | dx≥0). Sub-regions are stored row by row from the top left of the
 /// window.

@@ -123,7 +123,7 @@ impl Features {
         self.dim
     }
 
-    /// Number of features, `F_i` of SPEC §3.
+    /// Number of features, `F_i` of docs/design.md §3.
     pub fn len(&self) -> usize {
         self.keypoints.len()
     }

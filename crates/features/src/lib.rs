@@ -1,6 +1,6 @@
 //! SURF features (Speeded-Up Robust Features), written from Bay, Ess,
 //! Tuytelaars and Van Gool, "Speeded-Up Robust Features (SURF)", CVIU
-//! 110(3), 2008, as SPEC §3 fixes them for the chapter (§4.4.2: "the images
+//! 110(3), 2008, as docs/design.md §3 fixes them for the chapter (§4.4.2: "the images
 //! were compared using SURF features with a small descriptor of only 32
 //! values"; the features feed the measures of §4.2, starting with Eq. 4.1).
 //!

@@ -68,7 +68,7 @@ fn nearest(a: &Features, b: &Features) -> Vec<(usize, f32, f32)> {
 }
 
 /// Brute-force L2 matching with Lowe's ratio test (0.8) and a mutual check
-/// (SPEC §3's default matching, written here independently of the
+/// (docs/design.md §3's default matching, written here independently of the
 /// correspondences crate).
 fn matches(a: &Features, b: &Features) -> Vec<(usize, usize)> {
     let ab = nearest(a, b);

@@ -1,4 +1,4 @@
-//! Roll invariance at the seam of a panorama (SPEC §3: the image wraps
+//! Roll invariance at the seam of a panorama (docs/design.md §3: the image wraps
 //! around in azimuth).
 
 mod common;

@@ -23,7 +23,7 @@
 //!   pure function of the scenario (render images in parallel in any order);
 //!   [`draw_floor_plan`] draws a home with trajectories.
 //!
-//! Frames follow SPEC §1: world x, y on the floor, z up; the camera looks
+//! Frames follow docs/design.md §1: world x, y on the floor, z up; the camera looks
 //! along the robot's heading ψ at the centre column, azimuth falling with the
 //! column ([`dataset::Equirectangular::centred`]), so the renderer and the
 //! camera model agree by construction.

@@ -1,5 +1,5 @@
 //! Integer binning of angles, keypoints, correspondences and poses
-//! (SPEC §4.3): `bin(α) = ⌊(α mod 2π) / w⌋` with `w = 2π / N`.
+//! (docs/design.md §4.3): `bin(α) = ⌊(α mod 2π) / w⌋` with `w = 2π / N`.
 //!
 //! The same arithmetic serves training and test time. It is split into a
 //! per-keypoint step ([`LutBinning::keypoint`], once per image) and a
@@ -44,7 +44,7 @@ impl KeypointBin {
 }
 
 /// One correspondence reduced to its three integer bins `(A_i, A_j, Z)`
-/// (SPEC §4.3). Plain data: the bins must be below the N of the table they
+/// (docs/design.md §4.3). Plain data: the bins must be below the N of the table they
 /// are used with, which every consumer checks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct BinnedCorrespondence {
@@ -90,7 +90,7 @@ impl LutBinning {
         TAU / f64::from(self.n_bins)
     }
 
-    /// `bin(α) = ⌊(α mod 2π) / w⌋` (SPEC §4.3); `None` for a non-finite angle.
+    /// `bin(α) = ⌊(α mod 2π) / w⌋` (docs/design.md §4.3); `None` for a non-finite angle.
     ///
     /// `rem_euclid` can round a tiny negative angle up to 2π itself, and the
     /// division can round up to N; both belong to the last bin, so the result

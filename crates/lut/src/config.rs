@@ -1,4 +1,4 @@
-//! `LutConfig`: the LUT measure's configuration (SPEC §4.3).
+//! `LutConfig`: the LUT measure's configuration (docs/design.md §4.3).
 
 use serde::{Deserialize, Serialize};
 
@@ -14,13 +14,13 @@ pub const MAX_BINS: u16 = 256;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ZDefinition {
-    /// `z = atan2(tan e_i, tan e_j)` (SPEC §2, the default): with it the planar
+    /// `z = atan2(tan e_i, tan e_j)` (docs/design.md §2, the default): with it the planar
     /// epipolar constraint reads `cos z · sin x − sin z · sin y = 0` exactly.
     #[default]
     TanElevationAtan2,
     /// `z = atan2(e_i, e_j)`: the elevations themselves instead of their
     /// tangents. Equal to the default to first order near the horizon; an
-    /// option for comparison, not the SPEC's choice.
+    /// option for comparison, not the design's choice (docs/design.md §2).
     ElevationAtan2,
 }
 
@@ -43,7 +43,7 @@ impl ZDefinition {
     }
 }
 
-/// Configuration of the LUT measure (SPEC §4.3). `LUT128` is the default;
+/// Configuration of the LUT measure (docs/design.md §4.3). `LUT128` is the default;
 /// `LUT16` is `n_bins = 16`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -1,12 +1,12 @@
-//! The LUT measure (chapter §4.2.2, Eq. 4.3–4.5; SPEC §2 and §4.3): a
+//! The LUT measure (chapter §4.2.2, Eq. 4.3–4.5; docs/design.md §2 and §4.3): a
 //! learned, non-parametric likelihood of one bearing correspondence given
 //! the planar relative pose, stored as a lookup table and evaluated over all
 //! N × N pose bins of a pair at once. `LUT128` is N = 128, `LUT16` N = 16.
 //!
 //! The chapter only summarises the method of its previous chapter; this
-//! crate implements SPEC §4.3's reconstruction of it:
+//! crate implements docs/design.md §4.3's reconstruction of it:
 //!
-//! * **Coordinates.** By SPEC §2 the fit of a correspondence to a pose
+//! * **Coordinates.** By docs/design.md §2 the fit of a correspondence to a pose
 //!   `(θ, φ)` depends only on `x = a_i − φ`, `y = a_j + θ − φ` and
 //!   `z = atan2(tan e_i, tan e_j)`: the planar epipolar constraint is
 //!   `cos z · sin x − sin z · sin y = 0`. All three, and θ and φ, are binned

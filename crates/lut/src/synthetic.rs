@@ -136,7 +136,7 @@ mod tests {
 
     use super::*;
 
-    /// The generator itself obeys SPEC §2: noise-free inliers satisfy
+    /// The generator itself obeys docs/design.md §2: noise-free inliers satisfy
     /// `tan e_j · sin(a_i − φ) = tan e_i · sin(a_j + θ − φ)`.
     #[test]
     fn noise_free_inliers_satisfy_the_planar_constraint() {

@@ -110,7 +110,7 @@ pub struct TableOccupancy {
 }
 
 /// The learned likelihood of one correspondence given the pose:
-/// `log h(x, y, z)` with `h = (count + α) / Σ(count + α)` (SPEC §4.3).
+/// `log h(x, y, z)` with `h = (count + α) / Σ(count + α)` (docs/design.md §4.3).
 #[derive(Clone, Debug, PartialEq)]
 pub struct LutTable {
     pub(crate) header: LutHeader,

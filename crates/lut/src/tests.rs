@@ -609,7 +609,7 @@ fn a_table_from_another_config_or_training_set_is_refused() {
     assert!(error.to_string().contains(&"09".repeat(32)), "{error}");
 }
 
-// ---- The synthetic planar scene (SPEC §2) -------------------------------
+// ---- The synthetic planar scene (docs/design.md §2) -------------------------------
 
 const TRAIN_SEED: u64 = 0x7ab1e;
 const TEST_SEED: u64 = 0x7e57;
@@ -676,7 +676,7 @@ fn training_does_not_depend_on_chunking() {
     }
 }
 
-/// `cos z · sin x − sin z · sin y` (the planar constraint of SPEC §2).
+/// `cos z · sin x − sin z · sin y` (the planar constraint of docs/design.md §2).
 fn constraint(x: f64, y: f64, z: f64) -> f64 {
     z.cos() * x.sin() - z.sin() * y.sin()
 }

@@ -1,5 +1,5 @@
 //! Training: the 3-D histogram of correspondences over `(X, Y, Z)` given the
-//! ground-truth pose (SPEC §4.3).
+//! ground-truth pose (docs/design.md §4.3).
 
 use dataset::{RelativePose, WorldPose};
 
@@ -49,7 +49,7 @@ impl LutTrainer {
     /// Adds every correspondence of one ordered training pair (mismatches
     /// included: that is how the table learns the outliers) at
     /// `X = (A_i − Φ) mod N`, `Y = (A_j + Θ − Φ) mod N`, `Z`, with
-    /// `(Θ, Φ)` the bins of the ground-truth pose (SPEC §4.3).
+    /// `(Θ, Φ)` the bins of the ground-truth pose (docs/design.md §4.3).
     ///
     /// The baseline cut is not applied here (a relative pose has no scale):
     /// use [`add_world_pair`](Self::add_world_pair) or filter beforehand.

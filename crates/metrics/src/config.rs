@@ -46,7 +46,7 @@ impl TopK {
     }
 }
 
-/// Parameters of the evaluation (SPEC §5).
+/// Parameters of the evaluation (docs/design.md §5).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MetricsConfig {
@@ -71,7 +71,7 @@ pub struct MetricsConfig {
     /// False-alarm-rate limit of the zoomed ROC (Fig. 4.5(b)), fraction.
     /// Default: 0.0003.
     pub zoom_false_alarm_rate_max: f64,
-    /// Recall at which the false-alarm rate is reported (SPEC §6), fraction.
+    /// Recall at which the false-alarm rate is reported (docs/design.md §6), fraction.
     /// Default: 0.07.
     pub report_at_recall: f64,
     /// False-alarm rate at which the recall is reported, fraction. Default:

@@ -107,7 +107,7 @@ fn summarise(
     Ok((summary, roc))
 }
 
-/// Ranks `pairs` once and computes every metric of SPEC §5 from that
+/// Ranks `pairs` once and computes every metric of docs/design.md §5 from that
 /// ranking: the top-K confusion matrix over `homes` homes (Table 4.1), the
 /// ROC curves (Eq. 4.6–4.9) with their areas and read-outs, and the onsets
 /// (Table 4.2) with bootstrap intervals, for home recognition and, if

@@ -1,4 +1,4 @@
-//! The evaluation stage (chapter §4.4.1, SPEC §5): turns one measure's
+//! The evaluation stage (chapter §4.4.1, docs/design.md §5): turns one measure's
 //! scores of the evaluated image pairs into the chapter's numbers.
 //!
 //! * Input: a slice of [`ScoredPair`] (score, the two images' homes, and
@@ -16,14 +16,14 @@
 //!
 //! Choices the chapter leaves open, fixed here:
 //! * Ties: pairs with equal scores form a tie block, which is one step of
-//!   every ROC curve. Ties are pessimistic (SPEC §5): a block holding an
+//!   every ROC curve. Ties are pessimistic (docs/design.md §5): a block holding an
 //!   incorrect pair ends a run of correct pairs before the block, and the
 //!   order inside a block puts cross-home pairs first (then input order).
 //! * Rank K cutting a tie block takes the block's pairs in that pessimistic
 //!   order, so the confusion matrix holds exactly `min(K, pairs)` links and
 //!   records the cut ([`TieCut`]).
 //! * P_home and N_home are counted over the evaluated pairs, not over all
-//!   pairs of the images (SPEC §5); the pose-success curve uses the same
+//!   pairs of the images (docs/design.md §5); the pose-success curve uses the same
 //!   denominators, so its false-alarm rate can exceed 1.
 //! * Areas, read-outs and the zoom follow the curve's straight segments (a
 //!   mixed tie block is a diagonal step).

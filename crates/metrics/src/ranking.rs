@@ -1,5 +1,5 @@
 //! The ranking every metric reads: pairs sorted by score, descending, grouped
-//! into tie blocks, with ties broken pessimistically (SPEC §5).
+//! into tie blocks, with ties broken pessimistically (docs/design.md §5).
 
 use serde::{Deserialize, Serialize};
 
@@ -51,7 +51,7 @@ impl ScoredPair {
     }
 }
 
-/// Whether an estimated rotation counts as a successful pose (SPEC §5,
+/// Whether an estimated rotation counts as a successful pose (docs/design.md §5,
 /// chapter §4.4.1): `|wrap(theta_est − theta_gt)| < threshold_rad`.
 pub fn pose_success(theta_est_rad: f64, theta_gt_rad: f64, threshold_rad: f64) -> bool {
     dataset::wrap_angle(theta_est_rad - theta_gt_rad).abs() < threshold_rad
@@ -237,13 +237,13 @@ impl<'a> Ranking<'a> {
     }
 
     /// P_home: same-home pairs among the evaluated pairs (Eq. 4.7 counted
-    /// over the sampled pairs, SPEC §5).
+    /// over the sampled pairs, docs/design.md §5).
     pub fn positives(&self) -> u64 {
         self.home_positives
     }
 
     /// N_home: cross-home pairs among the evaluated pairs (Eq. 4.9 counted
-    /// over the sampled pairs, SPEC §5).
+    /// over the sampled pairs, docs/design.md §5).
     pub fn negatives(&self) -> u64 {
         self.order.len() as u64 - self.home_positives
     }

@@ -192,7 +192,7 @@ impl RocCurve {
     }
 
     /// False-alarm rate at which the curve first reaches `recall`,
-    /// interpolated along a diagonal tie step (SPEC §6 quotes it at recall
+    /// interpolated along a diagonal tie step (docs/design.md §6 quotes it at recall
     /// 0.07 for the pose curves). `None` if the curve never reaches it.
     pub fn false_alarm_rate_at_recall(&self, recall: f64) -> Option<f64> {
         let j = self.points.partition_point(|p| p.recall < recall);

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::{HomeId, MetricsError, Ranking};
 
 /// K for `pairs_here` evaluated pairs, scaled from the chapter's
-/// `k_chapter` of `pairs_chapter` (SPEC §5: K = 30 000 of about 1.3·10⁶
+/// `k_chapter` of `pairs_chapter` (docs/design.md §5: K = 30 000 of about 1.3·10⁶
 /// pairs): `round(k_chapter · pairs_here / pairs_chapter)`, halves rounded
 /// up, and at least 1 when both `k_chapter` and `pairs_here` are positive,
 /// so a tiny run still shows a matrix. Exact integer arithmetic.

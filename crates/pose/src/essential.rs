@@ -1,4 +1,4 @@
-//! The planar essential matrix (SPEC §2): pose ↔ E, the Sampson distance and
+//! The planar essential matrix (docs/design.md §2): pose ↔ E, the Sampson distance and
 //! the cheirality rule.
 
 use dataset::{BearingPair, RelativePose, wrap_angle};
@@ -26,7 +26,7 @@ impl Prepared {
         }
     }
 
-    /// The row of the linear system `a · e = 0` (SPEC §4.2):
+    /// The row of the linear system `a · e = 0` (docs/design.md §4.2):
     /// `[u_ix u_jz, u_iy u_jz, u_iz u_jx, u_iz u_jy]`.
     #[inline]
     pub(crate) fn row(&self) -> [f64; 4] {
@@ -43,7 +43,7 @@ pub(crate) fn prepare(pairs: &[BearingPair]) -> Vec<Prepared> {
 
 /// A planar essential matrix
 /// `E = [[0, 0, e13], [0, 0, e23], [e31, e32, 0]]` with `u_iᵀ E u_j = 0`
-/// (SPEC §2), kept on the planar-E manifold: `(e13, e23)` and `(e31, e32)`
+/// (docs/design.md §2), kept on the planar-E manifold: `(e13, e23)` and `(e31, e32)`
 /// are unit vectors, so `E = [t]× Rz(θ)` for a unit `t`.
 ///
 /// The overall sign carries the direction of the translation; it is fixed
@@ -55,7 +55,7 @@ pub struct PlanarEssential {
 
 impl PlanarEssential {
     /// The essential matrix of a pose:
-    /// `e = (sin φ, −cos φ, sin(θ − φ), cos(θ − φ))` (SPEC §2).
+    /// `e = (sin φ, −cos φ, sin(θ − φ), cos(θ − φ))` (docs/design.md §2).
     pub fn from_pose(pose: &RelativePose) -> Self {
         let (sin_phi, cos_phi) = pose.phi_rad.sin_cos();
         let (sin_d, cos_d) = (pose.theta_rad - pose.phi_rad).sin_cos();
@@ -66,7 +66,7 @@ impl PlanarEssential {
 
     /// Projects any 4-vector `(e13, e23, e31, e32)` onto the planar-E
     /// manifold by normalising `(e13, e23)` and `(e31, e32)` to unit length
-    /// (SPEC §4.2). `None` when a half is (relatively) zero or an entry is not
+    /// (docs/design.md §4.2). `None` when a half is (relatively) zero or an entry is not
     /// finite: such a vector is no planar essential matrix (degenerate).
     pub fn project(e: [f64; 4]) -> Option<Self> {
         let [a, b, c, d] = e;
@@ -99,7 +99,7 @@ impl PlanarEssential {
         }
     }
 
-    /// The pose read off the entries (SPEC §2):
+    /// The pose read off the entries (docs/design.md §2):
     /// `φ = atan2(e13, −e23)`, `θ = wrap(atan2(e31, e32) + φ)`.
     /// `θ` does not depend on the sign of `e`; `φ` does (by π), see
     /// [`PlanarEssential::with_cheirality`].
@@ -114,7 +114,7 @@ impl PlanarEssential {
         self.parts(&Prepared::new(pair)).0
     }
 
-    /// The Sampson distance for bearings, radians (SPEC §2):
+    /// The Sampson distance for bearings, radians (docs/design.md §2):
     /// `r = u_iᵀ E u_j`, `g_i = (I − u_i u_iᵀ) E u_j`,
     /// `g_j = (I − u_j u_jᵀ) Eᵀ u_i`, `d = |r| / sqrt(|g_i|² + |g_j|²)`.
     ///
@@ -158,7 +158,7 @@ impl PlanarEssential {
         r * r < threshold_sq * den
     }
 
-    /// Resolves the π ambiguity of φ by cheirality (SPEC §2): each inlier
+    /// Resolves the π ambiguity of φ by cheirality (docs/design.md §2): each inlier
     /// (`d < threshold_rad`) votes +1 if its landmark, triangulated in the
     /// floor plane, lies in front of both cameras (positive horizontal
     /// depths), −1 if it lies behind both; mixed signs do not vote. Returns

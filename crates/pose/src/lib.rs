@@ -1,6 +1,6 @@
 //! Planar relative pose from bearing correspondences, and the two baseline
 //! similarity measures of the chapter: Features (Eq. 4.1) and RANSAC
-//! (Eq. 4.2), SPEC §2, §4.1, §4.2.
+//! (Eq. 4.2), docs/design.md §2, §4.1, §4.2.
 //!
 //! * Input: the correspondences of one image pair as [`dataset::BearingPair`]s
 //!   (unit bearings in both camera frames), the feature counts `F_i`, `F_j`,
@@ -11,7 +11,7 @@
 //!   [`PoseEstimate`] with the model, counts of trials and degenerate
 //!   samples; [`features_similarity`] for `S_F`.
 //!
-//! Pieces (SPEC §2, §4.2), kept separate as STYLE.md asks:
+//! Pieces (docs/design.md §2, §4.2), each usable on its own:
 //! * [`PlanarEssential`]: `E = [[0,0,e13],[0,0,e23],[e31,e32,0]]` with
 //!   `u_iᵀ E u_j = 0`, pose ↔ E, projection onto the planar-E manifold, the
 //!   spherical Sampson distance, cheirality.
@@ -24,8 +24,8 @@
 //! * [`synthetic`]: planar scenes with known pose for tests and benchmarks.
 //!
 //! Departures from the chapter: Eq. 4.2's `H(d − c)` literally counts
-//! outliers; we count inliers `d < c` (SPEC §4.2). The three-point solver is
-//! linear (SPEC §4.2), not a minimal two-point solver with the manifold
+//! outliers; we count inliers `d < c` (docs/design.md §4.2). The three-point solver is
+//! linear (docs/design.md §4.2), not a minimal two-point solver with the manifold
 //! constraint.
 //!
 //! ```

@@ -36,7 +36,7 @@ pub struct RansacScore {
 ///
 /// The chapter writes the count as `Σ H(d_k − c)`, which literally counts
 /// the *outliers*; we count inliers, `d_k < c`, which is what the text
-/// means (SPEC §4.2). Fewer than three correspondences, or no model: `S_R = 0`
+/// means (docs/design.md §4.2). Fewer than three correspondences, or no model: `S_R = 0`
 /// and no pose.
 pub fn ransac_similarity(
     pairs: &[BearingPair],

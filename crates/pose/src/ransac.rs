@@ -1,4 +1,4 @@
-//! Robust estimation of the planar pose (SPEC §4.2), in separate pieces:
+//! Robust estimation of the planar pose (docs/design.md §4.2), in separate pieces:
 //! [`sample_three`] (sampler), [`crate::solve_minimal`] (solver),
 //! inlier counting with early exit (scorer), [`required_trials`]
 //! (termination), [`refine_irls`] (refinement), glued by
@@ -20,7 +20,7 @@ pub const SAMPLE_SIZE: usize = 3;
 /// Change of `e` (max-abs over entries) below which IRLS has converged.
 const IRLS_TOLERANCE: f64 = 1e-7;
 
-/// Configuration of the RANSAC measure (SPEC §4.2).
+/// Configuration of the RANSAC measure (docs/design.md §4.2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RansacConfig {
@@ -233,7 +233,7 @@ pub struct PoseEstimate {
 }
 
 /// RANSAC with the planar three-point solver, adaptive termination and Cauchy
-/// IRLS refinement (SPEC §4.2).
+/// IRLS refinement (docs/design.md §4.2).
 ///
 /// Trials draw three distinct correspondences from the caller's `rng`; a
 /// model scores the number of correspondences with Sampson distance `d < c`
@@ -335,7 +335,7 @@ fn keyed_rng(run_seed: u64, key: u64) -> Pcg64 {
     Pcg64::new(state, stream)
 }
 
-/// The RNG of one pair (SPEC §4.2): a PCG64 derived from the run seed and
+/// The RNG of one pair (docs/design.md §4.2): a PCG64 derived from the run seed and
 /// the pair's two image ids, so results do not depend on thread count or
 /// order.
 pub fn pair_rng(run_seed: u64, pair: PairId) -> Pcg64 {

@@ -1,4 +1,4 @@
-//! The planar three-point algorithm (SPEC §4.2): each correspondence gives
+//! The planar three-point algorithm (docs/design.md §4.2): each correspondence gives
 //! one row `a = [u_ix u_jz, u_iy u_jz, u_iz u_jx, u_iz u_jy]` of `a · e = 0`;
 //! `e` is the null vector of three rows, or the smallest right singular
 //! vector of more (weighted) rows, projected onto the planar-E manifold.

@@ -1,4 +1,4 @@
-//! Choosing the inlier threshold `c` on the training run (SPEC §4.2).
+//! Choosing the inlier threshold `c` on the training run (docs/design.md §4.2).
 
 use crate::PoseError;
 use crate::essential::rotation_error_rad;

@@ -120,7 +120,7 @@ pub struct OrderingComparison {
     pub same: bool,
 }
 
-/// The chapter's numbers (SPEC §6): onset, cross-home links in the top K,
+/// The chapter's numbers (docs/design.md §6): onset, cross-home links in the top K,
 /// time per pair in milliseconds.
 pub const CHAPTER: [(&str, u64, &str, &str); 5] = [
     ("LUT128", 30_189, "0 of 30 000", "0.2"),

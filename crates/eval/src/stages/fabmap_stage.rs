@@ -1,4 +1,4 @@
-//! FAB-MAP 2.0 on every k-th evaluation image (SPEC §4.4, chapter §4.4.3):
+//! FAB-MAP 2.0 on every k-th evaluation image (docs/design.md §4.4, chapter §4.4.3):
 //! vocabulary and Chow-Liu tree from the training run, then the sequence in
 //! temporal order, each image scored against the earlier ones and added.
 

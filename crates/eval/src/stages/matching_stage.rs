@@ -1,4 +1,4 @@
-//! Pair lists (SPEC §5) and the matching stage: the correspondences of every
+//! Pair lists (docs/design.md §5) and the matching stage: the correspondences of every
 //! evaluation and training pair, in the chunked store of the
 //! `correspondences` crate (resumable, checksummed, memory-mapped).
 

@@ -1,6 +1,7 @@
-//! What is learned on the training run: the LUT tables (Eq. 4.3–4.5, SPEC
-//! §4.3) and the RANSAC threshold c (SPEC §4.2: chosen on the training run
-//! only, never on the evaluation homes).
+//! What is learned on the training run: the LUT tables (Eq. 4.3–4.5,
+//! docs/design.md §4.3), the same-place models (docs/measures.md) and the
+//! RANSAC threshold c (docs/design.md §4.2: chosen on the training run only,
+//! never on the evaluation homes).
 
 use anyhow::{Context, Result};
 use correspondences::CorrespondenceStore;
