@@ -4,18 +4,29 @@
 //! of pixel `(c, r)` at `(c, r)` exactly (OpenCV's convention), so a
 //! keypoint's sub-pixel position converts directly.
 //!
-//! Only the equirectangular panorama exists today. A pinhole model (for
-//! perspective datasets) and Scaramuzza's omnidirectional polynomial model
-//! (OCamCalib, as real omni datasets ship it) are planned: they become new
-//! variants of [`CameraModel`], each with its own parameter struct, and
-//! nothing downstream changes because everything talks to the camera through
-//! [`CameraModel::pixel_to_bearing`] and [`CameraModel::bearing_to_pixel`].
+//! Three models: the equirectangular panorama ([`Equirectangular`], what the
+//! synthetic homes render and what the measures were tuned on), the pinhole
+//! camera of perspective datasets ([`Pinhole`]) and Scaramuzza's
+//! omnidirectional model as OCamCalib calibrates it ([`Omnidirectional`],
+//! the catadioptric camera of the chapter's robots). Everything downstream
+//! talks to the camera through [`CameraModel::pixel_to_bearing`] and
+//! [`CameraModel::bearing_to_pixel`]. A [`PanoramaView`] reads a
+//! full-sphere panorama as an elevation band, or unwarps an
+//! omnidirectional image, when the image is loaded.
 
 use std::f64::consts::TAU;
 
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{Bearing, wrap_angle};
+
+mod ocamcalib;
+mod panorama;
+mod pinhole;
+
+pub use ocamcalib::{CalibrationError, MirrorAxis, Omnidirectional};
+pub use panorama::{MAX_SUPERSAMPLING, PanoramaView};
+pub use pinhole::Pinhole;
 
 /// How azimuth changes when the column index grows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -64,6 +75,24 @@ pub enum CameraError {
     /// A value is not finite.
     #[error("{field} must be finite, got {value}")]
     NotFinite {
+        /// The parameter's name.
+        field: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// Radial distortion folds over (two radii map to one pixel) inside the image.
+    #[error(
+        "the radial distortion folds over inside the image: its corners reach the normalised radius {corner_radius:.3}, the distortion is monotone only up to {max_radius:.3}"
+    )]
+    DistortionFolds {
+        /// The distorted normalised radius of the image's farthest corner.
+        corner_radius: f64,
+        /// The largest distorted radius of the monotone range.
+        max_radius: f64,
+    },
+    /// A value that must be positive is not.
+    #[error("{field} must be positive, got {value}")]
+    NotPositive {
         /// The parameter's name.
         field: &'static str,
         /// The value given.
@@ -222,20 +251,28 @@ impl Equirectangular {
 
 /// A camera model of a dataset, chosen by the `model` key of its
 /// `[camera]` table.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum CameraModel {
     /// An equirectangular panorama.
     Equirectangular(Equirectangular),
+    /// A pinhole camera with radial distortion.
+    Pinhole(Pinhole),
+    /// An omnidirectional camera calibrated with OCamCalib.
+    Omnidirectional(Omnidirectional),
 }
 
 impl CameraModel {
     /// The bearing of a pixel coordinate (see the module docs for the
-    /// convention).
+    /// convention). Every pixel of the image has one: the pinhole model
+    /// refuses distortion that folds over inside the image, the
+    /// omnidirectional model's polynomial is defined everywhere.
     pub fn pixel_to_bearing(&self, u: f64, v: f64) -> Bearing {
         match self {
             CameraModel::Equirectangular(cam) => {
                 Bearing::from_angles(cam.column_to_azimuth_rad(u), cam.row_to_elevation_rad(v))
             }
+            CameraModel::Pinhole(cam) => cam.pixel_to_bearing(u, v),
+            CameraModel::Omnidirectional(cam) => cam.pixel_to_bearing(u, v),
         }
     }
 
@@ -250,6 +287,8 @@ impl CameraModel {
                 }
                 Some((cam.azimuth_to_column(bearing.azimuth_rad()), v))
             }
+            CameraModel::Pinhole(cam) => cam.bearing_to_pixel(bearing),
+            CameraModel::Omnidirectional(cam) => cam.bearing_to_pixel(bearing),
         }
     }
 
@@ -257,13 +296,23 @@ impl CameraModel {
     pub fn size(&self) -> (u32, u32) {
         match self {
             CameraModel::Equirectangular(cam) => (cam.width, cam.height),
+            CameraModel::Pinhole(cam) => cam.size(),
+            CameraModel::Omnidirectional(cam) => cam.size(),
         }
     }
 
     /// Whether the image wraps around horizontally (column `width` is column 0).
     pub fn wraps_horizontally(&self) -> bool {
+        matches!(self, CameraModel::Equirectangular(_))
+    }
+
+    /// The angle one pixel spans near the horizon, radians: the unit of the
+    /// RANSAC threshold sweep (docs/design.md §4.2).
+    pub fn pixel_angle_rad(&self) -> f64 {
         match self {
-            CameraModel::Equirectangular(_) => true,
+            CameraModel::Equirectangular(cam) => cam.azimuth_step_rad(),
+            CameraModel::Pinhole(cam) => cam.pixel_angle_rad(),
+            CameraModel::Omnidirectional(cam) => cam.pixel_angle_rad(),
         }
     }
 }

@@ -38,11 +38,16 @@
 use std::collections::HashMap;
 use std::fs;
 use std::io::Write;
+use std::path::Component;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use crate::camera::{AzimuthDirection, CameraError, CameraModel, Equirectangular};
+use crate::camera::{
+    AzimuthDirection, CameraError, CameraModel, Equirectangular, MirrorAxis, Omnidirectional,
+    PanoramaView, Pinhole,
+};
 use crate::geometry::WorldPose;
 use crate::ids::ImageId;
 
@@ -97,8 +102,20 @@ pub struct Dataset {
     pub image_table: PathBuf,
     /// The dataset's name.
     pub name: String,
-    /// The camera model shared by all images.
+    /// The camera model of the images as the measures see them: the image
+    /// files' camera, or the panorama they are read as
+    /// (`[camera.panorama]`).
     pub camera: CameraModel,
+    /// The camera model of the image files.
+    pub file_camera: CameraModel,
+    /// The resampling from the files to the panorama, when there is one.
+    pub view: Option<Arc<PanoramaView>>,
+    /// What identifies the camera: the description in `dataset.toml` and
+    /// the content of the files it names (calibration, mask). Caches of
+    /// anything computed from the images include it.
+    pub camera_identity: Vec<u8>,
+    /// Columns of the image table that the format does not know (ignored).
+    pub ignored_columns: Vec<String>,
     /// Offset of the camera from the robot's rotation axis, metres (forward, left).
     pub camera_offset_m: [f64; 2],
     /// The runs, in the order of `dataset.toml`.
@@ -132,6 +149,38 @@ fn default_image_table() -> String {
 pub enum CameraDescription {
     /// An equirectangular panorama.
     Equirectangular(EquirectangularDescription),
+    /// A pinhole camera with radial distortion.
+    Pinhole(PinholeDescription),
+    /// An omnidirectional camera calibrated with OCamCalib.
+    Ocamcalib(OcamcalibDescription),
+}
+
+/// The `[camera.panorama]` table: the panorama the measures read the
+/// images as. It is centred (its centre column looks along the robot's x
+/// axis) and azimuth falls with the column, like the synthetic homes'.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PanoramaDescription {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Elevation of the top edge of the first row, degrees.
+    pub elevation_top_deg: f64,
+    /// Elevation of the bottom edge of the last row, degrees.
+    pub elevation_bottom_deg: f64,
+}
+
+impl PanoramaDescription {
+    fn to_model(&self) -> Result<Equirectangular, DescriptionError> {
+        Equirectangular::centred(
+            self.width,
+            self.height,
+            self.elevation_top_deg.to_radians(),
+            self.elevation_bottom_deg.to_radians(),
+        )
+        .map_err(DescriptionError::Panorama)
+    }
 }
 
 /// Parameters of an equirectangular camera in `dataset.toml`.
@@ -157,6 +206,66 @@ pub struct EquirectangularDescription {
     /// Camera position relative to the rotation axis, metres (forward, left).
     #[serde(default)]
     pub offset_m: [f64; 2],
+    /// The band the measures read (e.g. ±40° of a full-sphere panorama).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub panorama: Option<PanoramaDescription>,
+}
+
+/// Parameters of a pinhole camera in `dataset.toml` (OpenCV's intrinsics;
+/// the optical axis horizontal).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PinholeDescription {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Focal length along the columns, pixels.
+    pub fx: f64,
+    /// Focal length along the rows, pixels.
+    pub fy: f64,
+    /// Principal point's column, pixels.
+    pub cx: f64,
+    /// Principal point's row, pixels.
+    pub cy: f64,
+    /// Radial distortion, second order (OpenCV's k1; default 0).
+    #[serde(default)]
+    pub k1: f64,
+    /// Radial distortion, fourth order (OpenCV's k2; default 0).
+    #[serde(default)]
+    pub k2: f64,
+    /// Azimuth of the optical axis in the robot frame, degrees (0: forward).
+    #[serde(default)]
+    pub yaw_deg: f64,
+    /// Camera position relative to the rotation axis, metres (forward, left).
+    #[serde(default)]
+    pub offset_m: [f64; 2],
+}
+
+/// Parameters of an OCamCalib camera in `dataset.toml`. Its images are
+/// always unwarped to a panorama.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OcamcalibDescription {
+    /// OCamCalib's `calib_results.txt`, relative to the dataset folder.
+    pub calibration: String,
+    /// Which way the calibration's z axis points on the robot (default up:
+    /// a camera looking up into its mirror).
+    #[serde(default)]
+    pub axis: MirrorAxis,
+    /// Azimuth, in the robot frame, of the calibration's x axis (the
+    /// image's row direction), degrees.
+    #[serde(default)]
+    pub yaw_deg: f64,
+    /// An image of the mirror's mask (non-zero where the mirror shows the
+    /// scene), relative to the dataset folder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mask: Option<String>,
+    /// Camera position relative to the rotation axis, metres (forward, left).
+    #[serde(default)]
+    pub offset_m: [f64; 2],
+    /// The panorama the images are unwarped to.
+    pub panorama: PanoramaDescription,
 }
 
 impl EquirectangularDescription {
@@ -171,6 +280,7 @@ impl EquirectangularDescription {
             azimuth_centre_column_deg: None,
             azimuth_direction: camera.direction(),
             offset_m,
+            panorama: None,
         }
     }
 
@@ -208,6 +318,22 @@ pub enum DescriptionError {
     /// The parameters do not describe a camera.
     #[error(transparent)]
     Camera(CameraError),
+    /// The `[camera.panorama]` table does not describe a panorama.
+    #[error("panorama: {0}")]
+    Panorama(CameraError),
+    /// A file the camera names cannot be used.
+    #[error("{field}: {path}: {message}")]
+    File {
+        /// The key naming the file (`calibration`, `mask`).
+        field: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// The panorama cannot be made from the images.
+    #[error("panorama: {0}")]
+    View(String),
 }
 
 /// Why a dataset could not be loaded or written. Every variant names the file
@@ -301,22 +427,12 @@ impl Dataset {
                 path: toml_path.clone(),
                 message: e.to_string(),
             })?;
-        let (camera, camera_offset_m) = match &description.camera {
-            CameraDescription::Equirectangular(eq) => {
-                let model = eq.to_model().map_err(|source| DatasetError::Camera {
-                    path: toml_path.clone(),
-                    source,
-                })?;
-                if !eq.offset_m.iter().all(|v| v.is_finite()) {
-                    return Err(DatasetError::Description {
-                        path: toml_path,
-                        field: "camera.offset_m".into(),
-                        message: format!("must be finite, got {:?}", eq.offset_m),
-                    });
-                }
-                (CameraModel::Equirectangular(model), eq.offset_m)
+        let camera = CameraSetup::new(root, &description.camera, &text).map_err(|source| {
+            DatasetError::Camera {
+                path: toml_path.clone(),
+                source,
             }
-        };
+        })?;
         let mut run_index = HashMap::new();
         for (k, run) in description.runs.iter().enumerate() {
             if run.name.is_empty() || run.home.is_empty() {
@@ -342,7 +458,8 @@ impl Dataset {
             });
         }
         let table_path = root.join(&description.image_table);
-        let images = read_table(&table_path, root, &description.runs, &run_index)?;
+        let (images, ignored_columns) =
+            read_table(&table_path, root, &description.runs, &run_index)?;
         for (k, run) in description.runs.iter().enumerate() {
             if !images.iter().any(|image| image.run == k) {
                 return Err(DatasetError::EmptyRun {
@@ -355,8 +472,12 @@ impl Dataset {
             root: root.to_path_buf(),
             image_table: table_path,
             name: description.name,
-            camera,
-            camera_offset_m,
+            camera: camera.measured,
+            file_camera: camera.file,
+            view: camera.view.map(Arc::new),
+            camera_identity: camera.identity,
+            ignored_columns,
+            camera_offset_m: camera.offset_m,
             runs: description.runs,
             images,
         })
@@ -367,6 +488,23 @@ impl Dataset {
         (0..self.images.len())
             .filter(|&k| self.images[k].run == run)
             .map(|k| ImageId(k as u32))
+            .collect()
+    }
+
+    /// The image files that belong to a training run and to an evaluation
+    /// run (the same file listed twice): what the learned parts of the
+    /// measures have seen with its ground truth.
+    pub fn files_in_both_roles(&self) -> Vec<&str> {
+        let in_role = |role: RunRole| -> std::collections::BTreeSet<&str> {
+            self.images
+                .iter()
+                .filter(|image| self.runs[image.run].role == role)
+                .map(|image| image.path.as_str())
+                .collect()
+        };
+        in_role(RunRole::Training)
+            .intersection(&in_role(RunRole::Evaluation))
+            .copied()
             .collect()
     }
 
@@ -390,7 +528,8 @@ impl Dataset {
 
     /// Reads one image as 8-bit grey (colour images are converted to luma;
     /// 16-bit and float images are refused), checking its size against the
-    /// camera model.
+    /// camera model, and resampled to the panorama when the camera has one:
+    /// the image the measures see, of size `camera.size()`.
     pub fn read_image(&self, image: ImageId) -> Result<image::GrayImage, DatasetError> {
         let record = &self.images[image.index()];
         let path = self.root.join(&record.path);
@@ -414,7 +553,7 @@ impl Dataset {
                 )));
             }
         };
-        let (width, height) = self.camera.size();
+        let (width, height) = self.file_camera.size();
         if grey.dimensions() != (width, height) {
             return Err(bad(format!(
                 "{}: image is {}x{}, the camera model says {width}x{height}",
@@ -423,19 +562,180 @@ impl Dataset {
                 grey.height()
             )));
         }
-        Ok(grey)
+        Ok(match &self.view {
+            Some(view) => view.apply(&grey),
+            None => grey,
+        })
     }
 }
 
+/// A camera description turned into models: the files' camera, the
+/// panorama view if any, and what identifies them for caches.
+struct CameraSetup {
+    file: CameraModel,
+    measured: CameraModel,
+    view: Option<PanoramaView>,
+    offset_m: [f64; 2],
+    identity: Vec<u8>,
+}
+
+impl CameraSetup {
+    fn new(
+        root: &Path,
+        description: &CameraDescription,
+        toml_text: &str,
+    ) -> Result<Self, DescriptionError> {
+        let mut identity = toml::to_string(description)
+            .unwrap_or_else(|_| toml_text.to_string())
+            .into_bytes();
+        let (file, panorama, mask, offset_m) = match description {
+            CameraDescription::Equirectangular(eq) => (
+                CameraModel::Equirectangular(eq.to_model()?),
+                eq.panorama.as_ref(),
+                None,
+                eq.offset_m,
+            ),
+            CameraDescription::Pinhole(pinhole) => (
+                CameraModel::Pinhole(
+                    Pinhole::new(
+                        pinhole.width,
+                        pinhole.height,
+                        pinhole.fx,
+                        pinhole.fy,
+                        pinhole.cx,
+                        pinhole.cy,
+                        pinhole.k1,
+                        pinhole.k2,
+                        pinhole.yaw_deg.to_radians(),
+                    )
+                    .map_err(DescriptionError::Camera)?,
+                ),
+                None,
+                None,
+                pinhole.offset_m,
+            ),
+            CameraDescription::Ocamcalib(ocam) => {
+                let path = inside_folder(root, &ocam.calibration).map_err(|message| {
+                    DescriptionError::File {
+                        field: "calibration",
+                        path: root.join(&ocam.calibration),
+                        message,
+                    }
+                })?;
+                let file_error = |message: String| DescriptionError::File {
+                    field: "calibration",
+                    path: path.clone(),
+                    message,
+                };
+                let text = fs::read_to_string(&path).map_err(|e| file_error(e.to_string()))?;
+                let model = Omnidirectional::from_calibration_text(
+                    &text,
+                    ocam.axis,
+                    ocam.yaw_deg.to_radians(),
+                )
+                .map_err(|e| file_error(e.to_string()))?;
+                identity.extend_from_slice(text.as_bytes());
+                let mask = match &ocam.mask {
+                    Some(name) => {
+                        let mask_path = inside_folder(root, name).map_err(|message| {
+                            DescriptionError::File {
+                                field: "mask",
+                                path: root.join(name),
+                                message,
+                            }
+                        })?;
+                        let mask_error = |message: String| DescriptionError::File {
+                            field: "mask",
+                            path: mask_path.clone(),
+                            message,
+                        };
+                        let bytes = fs::read(&mask_path).map_err(|e| mask_error(e.to_string()))?;
+                        let mask = image::load_from_memory(&bytes)
+                            .map_err(|e| mask_error(e.to_string()))?
+                            .to_luma8();
+                        identity.extend_from_slice(&bytes);
+                        Some(mask)
+                    }
+                    None => None,
+                };
+                (
+                    CameraModel::Omnidirectional(model),
+                    Some(&ocam.panorama),
+                    mask,
+                    ocam.offset_m,
+                )
+            }
+        };
+        if !offset_m.iter().all(|v| v.is_finite()) {
+            return Err(DescriptionError::Camera(CameraError::NotFinite {
+                field: "offset_m",
+                value: offset_m
+                    .into_iter()
+                    .find(|v| !v.is_finite())
+                    .unwrap_or(f64::NAN),
+            }));
+        }
+        let view = match panorama {
+            Some(panorama) => Some(
+                PanoramaView::new(&file, panorama.to_model()?, mask.as_ref())
+                    .map_err(DescriptionError::View)?,
+            ),
+            None => None,
+        };
+        let measured = match &view {
+            Some(view) => CameraModel::Equirectangular(*view.target()),
+            None => file.clone(),
+        };
+        Ok(Self {
+            file,
+            measured,
+            view,
+            offset_m,
+            identity,
+        })
+    }
+}
+
+/// The path of `relative` inside the dataset folder `root`, refusing
+/// absolute paths and paths that leave the folder (through `..` or a
+/// symbolic link). `./a` and `a` name the same file.
+pub fn inside_folder(root: &Path, relative: &str) -> Result<PathBuf, String> {
+    let path = Path::new(relative);
+    let mut clean = PathBuf::new();
+    for component in path.components() {
+        match component {
+            Component::Normal(part) => clean.push(part),
+            Component::CurDir => {}
+            Component::ParentDir | Component::RootDir | Component::Prefix(_) => {
+                return Err(format!(
+                    "{relative:?} must be a path inside the dataset folder (no absolute path, no ..)"
+                ));
+            }
+        }
+    }
+    if clean.as_os_str().is_empty() {
+        return Err("empty path".into());
+    }
+    let joined = root.join(&clean);
+    if let (Ok(real), Ok(real_root)) = (joined.canonicalize(), root.canonicalize())
+        && !real.starts_with(&real_root)
+    {
+        return Err(format!(
+            "{relative:?} leads outside the dataset folder (through a symbolic link)"
+        ));
+    }
+    Ok(joined)
+}
+
 /// The columns of the image table, in the order we write them.
-const COLUMNS: [&str; 8] = ["image", "run", "home", "room", "t", "x", "y", "psi"];
+pub const IMAGE_TABLE_COLUMNS: [&str; 8] = ["image", "run", "home", "room", "t", "x", "y", "psi"];
 
 fn read_table(
     table_path: &Path,
     root: &Path,
     runs: &[Run],
     run_index: &HashMap<String, usize>,
-) -> Result<Vec<ImageRecord>, DatasetError> {
+) -> Result<(Vec<ImageRecord>, Vec<String>), DatasetError> {
     let text = fs::read_to_string(table_path).map_err(|source| DatasetError::Io {
         path: table_path.to_path_buf(),
         source,
@@ -454,20 +754,18 @@ fn read_table(
         .map_err(|e| table_error(1, "header", e.to_string()))?
         .clone();
     let mut column = HashMap::new();
+    let mut ignored = Vec::new();
     for (k, name) in headers.iter().enumerate() {
         let name = name.trim();
-        if !COLUMNS.contains(&name) {
-            return Err(table_error(
-                1,
-                name,
-                format!("unknown column; expected {COLUMNS:?}"),
-            ));
+        if !IMAGE_TABLE_COLUMNS.contains(&name) {
+            ignored.push(name.to_string());
+            continue;
         }
         if column.insert(name.to_string(), k).is_some() {
             return Err(table_error(1, name, "duplicate column".into()));
         }
     }
-    for required in COLUMNS.iter().filter(|c| **c != "room") {
+    for required in IMAGE_TABLE_COLUMNS.iter().filter(|c| **c != "room") {
         if !column.contains_key(*required) {
             return Err(table_error(
                 1,
@@ -477,7 +775,7 @@ fn read_table(
         }
     }
     let mut images: Vec<ImageRecord> = Vec::new();
-    let mut seen: HashMap<String, u64> = HashMap::new();
+    let mut seen: HashMap<(String, usize), u64> = HashMap::new();
     for record in reader.records() {
         let record = record.map_err(|e| {
             let line = e.position().map_or(0, |p| p.line());
@@ -503,17 +801,6 @@ fn read_table(
             }
             Ok(value)
         };
-        let path = get("image").to_string();
-        if path.is_empty() {
-            return Err(table_error(line, "image", "empty image path".into()));
-        }
-        if let Some(first) = seen.insert(path.clone(), line) {
-            return Err(table_error(
-                line,
-                "image",
-                format!("duplicate image {path:?} (first on line {first})"),
-            ));
-        }
         let run_name = get("run");
         let &run = run_index.get(run_name).ok_or_else(|| {
             table_error(
@@ -531,6 +818,24 @@ fn read_table(
                     "home {home:?} differs from run {run_name:?}'s home {:?}",
                     runs[run].home
                 ),
+            ));
+        }
+        let named = get("image");
+        if named.is_empty() {
+            return Err(table_error(line, "image", "empty image path".into()));
+        }
+        let file =
+            inside_folder(root, named).map_err(|message| table_error(line, "image", message))?;
+        // The path as the table will be written back: inside the folder, without `./`.
+        let path = file
+            .strip_prefix(root)
+            .map(|p| p.to_string_lossy().into_owned())
+            .unwrap_or_else(|_| named.to_string());
+        if let Some(first) = seen.insert((path.clone(), run), line) {
+            return Err(table_error(
+                line,
+                "image",
+                format!("duplicate image {path:?} in run {run_name:?} (first on line {first})"),
             ));
         }
         let t_s = number("t")?;
@@ -551,11 +856,11 @@ fn read_table(
                 ),
             ));
         }
-        if !root.join(&path).is_file() {
+        if !file.is_file() {
             return Err(table_error(
                 line,
                 "image",
-                format!("file {} does not exist", root.join(&path).display()),
+                format!("file {} does not exist", file.display()),
             ));
         }
         let room = Some(get("room").to_string()).filter(|r| !r.is_empty());
@@ -567,13 +872,17 @@ fn read_table(
             pose,
         });
     }
-    Ok(images)
+    Ok((images, ignored))
 }
 
 /// Writes `bytes` to `path` atomically: into a temporary file in the same
 /// folder, flushed to disk, then renamed into place, so a reader never sees
 /// a half-written file and a killed writer leaves at most a stray `*.tmp`.
+/// Every call writes its own temporary file (process id and a counter), so
+/// two threads writing the same path (two images with the same content)
+/// cannot interleave; a failed write removes its temporary file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
+    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let io = |source| DatasetError::Io {
         path: path.to_path_buf(),
         source,
@@ -582,12 +891,20 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let temporary = path.with_file_name(format!(".{file_name}.{}.tmp", std::process::id()));
-    let mut file = fs::File::create(&temporary).map_err(io)?;
-    file.write_all(bytes).map_err(io)?;
-    file.sync_all().map_err(io)?;
-    drop(file);
-    fs::rename(&temporary, path).map_err(io)
+    let serial = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let temporary =
+        path.with_file_name(format!(".{file_name}.{}-{serial}.tmp", std::process::id()));
+    let written = (|| {
+        let mut file = fs::File::create(&temporary)?;
+        file.write_all(bytes)?;
+        file.sync_all()?;
+        drop(file);
+        fs::rename(&temporary, path)
+    })();
+    if written.is_err() {
+        let _ = fs::remove_file(&temporary);
+    }
+    written.map_err(io)
 }
 
 /// Writes `dataset.toml` and the image table of a dataset into `root` (the

@@ -27,10 +27,13 @@ pub mod format;
 pub mod geometry;
 pub mod ids;
 
-pub use camera::{AzimuthDirection, CameraError, CameraModel, Equirectangular};
+pub use camera::{
+    AzimuthDirection, CalibrationError, CameraError, CameraModel, Equirectangular, MirrorAxis,
+    Omnidirectional, PanoramaView, Pinhole,
+};
 pub use format::{
     CameraDescription, Dataset, DatasetDescription, DatasetError, EquirectangularDescription,
-    ImageRecord, Run, RunRole, write_atomic, write_description,
+    IMAGE_TABLE_COLUMNS, ImageRecord, Run, RunRole, inside_folder, write_atomic, write_description,
 };
 pub use geometry::{Bearing, BearingPair, RelativePose, WorldPose, wrap_angle};
 pub use ids::{ImageId, PairId};

@@ -103,7 +103,9 @@ fn good_dataset_loads_and_round_trips() {
         GOOD_TABLE,
         &["img/0.png", "img/1.png", "img/2.png"],
     );
-    let dataset::CameraModel::Equirectangular(eq) = ds.camera;
+    let dataset::CameraModel::Equirectangular(eq) = ds.camera else {
+        panic!("an equirectangular camera")
+    };
     let description = dataset::DatasetDescription {
         name: ds.name.clone(),
         image_table: "images.csv".into(),
@@ -149,6 +151,59 @@ fn duplicate_image_names_the_line_and_the_first() {
     let (line, field, message) = table_error(load_with(GOOD_TOML, &table));
     assert_eq!((line, field.as_str()), (5, "image"));
     assert!(message.contains("first on line 2"), "{message}");
+    // `./img/0.png` is the same file.
+    let table = format!("{GOOD_TABLE}./img/0.png,a1,a,,1.0,1.0,2.0,0.5\n");
+    let (line, _, message) = table_error(load_with(GOOD_TOML, &table));
+    assert_eq!(line, 5);
+    assert!(message.contains("first on line 2"), "{message}");
+}
+
+#[test]
+fn one_file_may_serve_two_runs() {
+    let table = format!("{GOOD_TABLE}./img/0.png,b1,b,,1.0,1.0,2.0,0.5\n");
+    let ds = load_with(GOOD_TOML, &table).expect("valid");
+    assert_eq!(ds.images.len(), 4);
+    assert_eq!(ds.images[3].path, ds.images[0].path);
+}
+
+#[test]
+fn extra_columns_are_listed_and_ignored() {
+    let table = GOOD_TABLE
+        .replace(",psi\n", ",psi,label,covis\n")
+        .replace("0.5\n", "0.5,x,1\n")
+        .replace("-3.0\n", "-3.0,y,2\n");
+    let ds = load_with(GOOD_TOML, &table).expect("valid");
+    assert_eq!(
+        ds.ignored_columns,
+        vec!["label".to_string(), "covis".to_string()]
+    );
+    assert_eq!(ds.images.len(), 3);
+}
+
+#[test]
+fn paths_outside_the_folder_are_refused_without_reading_them() {
+    for outside in ["../secret.png", "/etc/passwd", "img/../../secret.png"] {
+        let table = GOOD_TABLE.replace("img/1.png", outside);
+        let (line, field, message) = table_error(load_with(GOOD_TOML, &table));
+        assert_eq!((line, field.as_str()), (3, "image"), "{outside}");
+        assert!(message.contains("inside the dataset folder"), "{message}");
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let outside = tempfile::tempdir().expect("tempdir");
+    write_folder(
+        dir.path(),
+        GOOD_TOML,
+        GOOD_TABLE,
+        &["img/0.png", "img/2.png"],
+    );
+    image::GrayImage::new(8, 4)
+        .save(outside.path().join("1.png"))
+        .expect("png");
+    std::os::unix::fs::symlink(outside.path().join("1.png"), dir.path().join("img/1.png"))
+        .expect("symlink");
+    let (line, _, message) = table_error(Dataset::load(dir.path()));
+    assert_eq!(line, 3);
+    assert!(message.contains("symbolic link"), "{message}");
 }
 
 #[test]
@@ -197,7 +252,7 @@ fn unknown_run_home_mismatch_and_columns() {
     assert_eq!((line, field.as_str()), (4, "home"));
     let table = GOOD_TABLE.replace(",psi\n", ",heading\n");
     let (line, field, _) = table_error(load_with(GOOD_TOML, &table));
-    assert_eq!((line, field.as_str()), (1, "heading"));
+    assert_eq!((line, field.as_str()), (1, "psi"));
     let table = GOOD_TABLE.replace("image,run,home,room,t,x,y,psi", "image,run,home,room,t,x,y");
     let (line, field, message) = table_error(load_with(GOOD_TOML, &table));
     assert_eq!((line, field.as_str()), (1, "psi"));
@@ -260,4 +315,172 @@ fn wrong_image_size_and_format_are_refused_on_read() {
     assert!(
         matches!(ds.read_image(ImageId(2)), Err(DatasetError::Image { message, .. }) if message.contains("unsupported"))
     );
+}
+
+/// A dataset of 16 × 8 full-sphere panoramas read as a 8 × 2 band of ±45°.
+const SPHERE_TOML: &str = r#"
+name = "sphere"
+
+[camera]
+model = "equirectangular"
+width = 16
+height = 8
+elevation_top_deg = 90.0
+elevation_bottom_deg = -90.0
+azimuth_centre_column_deg = 0.0
+azimuth_direction = "increasing"
+
+[camera.panorama]
+width = 8
+height = 2
+elevation_top_deg = 45.0
+elevation_bottom_deg = -45.0
+
+[[runs]]
+name = "a1"
+home = "a"
+role = "evaluation"
+"#;
+
+#[test]
+fn a_full_sphere_is_read_as_its_band() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    fs::write(dir.path().join("dataset.toml"), SPHERE_TOML).expect("toml");
+    fs::write(
+        dir.path().join("images.csv"),
+        "image,run,home,t,x,y,psi\n0.png,a1,a,0,0,0,0\n",
+    )
+    .expect("csv");
+    // The sphere's polar rows (above 67.5° and below −67.5°) are dark, the
+    // rest bright; the band's samples (at ±11.25° and ±33.75°) all fall
+    // between bright rows.
+    image::GrayImage::from_fn(16, 8, |_, v| {
+        image::Luma([if (1..7).contains(&v) { 200 } else { 0 }])
+    })
+    .save(dir.path().join("0.png"))
+    .expect("png");
+    let ds = Dataset::load(dir.path()).expect("valid");
+    assert_eq!(ds.camera.size(), (8, 2));
+    assert_eq!(ds.file_camera.size(), (16, 8));
+    let band = ds.read_image(ImageId(0)).expect("readable");
+    assert_eq!(band.dimensions(), (8, 2));
+    assert!(band.pixels().all(|p| p.0[0] == 200), "{band:?}");
+    // The band is centred and decreasing: its column 2 (azimuth +90°) is the
+    // sphere's azimuth +90°.
+    let b = ds.camera.pixel_to_bearing(2.0, 0.5);
+    assert!((b.azimuth_rad() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    // A different band is a different camera for the caches.
+    fs::write(
+        dir.path().join("dataset.toml"),
+        SPHERE_TOML.replace("45.0", "40.0"),
+    )
+    .expect("toml");
+    let other = Dataset::load(dir.path()).expect("valid");
+    assert_ne!(other.camera_identity, ds.camera_identity);
+}
+
+#[test]
+fn pinhole_and_ocamcalib_cameras_load_from_their_descriptions() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let pinhole = GOOD_TOML.replace(
+        "model = \"equirectangular\"\nwidth = 8\nheight = 4\nelevation_top_deg = 40.0\nelevation_bottom_deg = -40.0\nazimuth_centre_column_deg = 0.0\nazimuth_direction = \"decreasing\"",
+        "model = \"pinhole\"\nwidth = 8\nheight = 4\nfx = 4.0\nfy = 4.0\ncx = 3.5\ncy = 1.5\nk1 = -0.1",
+    );
+    write_folder(
+        dir.path(),
+        &pinhole,
+        GOOD_TABLE,
+        &["img/0.png", "img/1.png", "img/2.png"],
+    );
+    let ds = Dataset::load(dir.path()).expect("pinhole");
+    assert!(matches!(ds.camera, dataset::CameraModel::Pinhole(_)));
+    assert!(!ds.camera.wraps_horizontally());
+    assert_eq!(
+        ds.read_image(ImageId(0)).expect("readable").dimensions(),
+        (8, 4)
+    );
+
+    // OCamCalib: a calibration of a 8 × 4 sensor, its centre in the middle,
+    // unwarped to a 16 × 2 panorama between −30° and +10°.
+    let calibration = "#direct\n3 -2.0 0.0 0.25\n#inverse\n2 2.0 1.0\n#centre\n1.5 3.5\n#affine\n1 0 0\n#size\n4 8\n";
+    fs::write(dir.path().join("calib_results.txt"), calibration).expect("calibration");
+    let ocam = GOOD_TOML.replace(
+        "model = \"equirectangular\"\nwidth = 8\nheight = 4\nelevation_top_deg = 40.0\nelevation_bottom_deg = -40.0\nazimuth_centre_column_deg = 0.0\nazimuth_direction = \"decreasing\"",
+        "model = \"ocamcalib\"\ncalibration = \"calib_results.txt\"\n\n[camera.panorama]\nwidth = 16\nheight = 2\nelevation_top_deg = 10.0\nelevation_bottom_deg = -30.0",
+    );
+    fs::write(dir.path().join("dataset.toml"), &ocam).expect("toml");
+    let ds = Dataset::load(dir.path()).expect("ocamcalib");
+    assert!(matches!(
+        ds.file_camera,
+        dataset::CameraModel::Omnidirectional(_)
+    ));
+    assert_eq!(ds.camera.size(), (16, 2));
+    assert_eq!(
+        ds.read_image(ImageId(0)).expect("unwarped").dimensions(),
+        (16, 2)
+    );
+    let identity = ds.camera_identity.clone();
+    fs::write(
+        dir.path().join("calib_results.txt"),
+        calibration.replace("1.5 3.5", "1.5 3.0"),
+    )
+    .expect("calibration");
+    assert_ne!(
+        Dataset::load(dir.path())
+            .expect("ocamcalib")
+            .camera_identity,
+        identity
+    );
+
+    // A missing calibration and one outside the folder name the field.
+    for (name, wanted) in [
+        ("missing.txt", "No such file"),
+        ("../calib_results.txt", "inside the dataset folder"),
+    ] {
+        fs::write(
+            dir.path().join("dataset.toml"),
+            ocam.replace("calib_results.txt", name),
+        )
+        .expect("toml");
+        match Dataset::load(dir.path()) {
+            Err(error @ DatasetError::Camera { .. }) => {
+                let text = error.to_string();
+                assert!(
+                    text.contains("calibration") && text.contains(wanted),
+                    "{text}"
+                );
+            }
+            other => panic!("expected a camera error, got {other:?}"),
+        }
+    }
+    // A pinhole camera has no panorama to read as.
+    let toml = pinhole.replace("k1 = -0.1", "k1 = -0.1\n\n[camera.panorama]\nwidth = 4\nheight = 2\nelevation_top_deg = 10.0\nelevation_bottom_deg = -10.0");
+    fs::write(dir.path().join("dataset.toml"), toml).expect("toml");
+    assert!(matches!(
+        Dataset::load(dir.path()),
+        Err(DatasetError::Toml { .. })
+    ));
+}
+
+#[test]
+fn concurrent_atomic_writes_of_one_path_all_succeed_and_leave_no_temporary() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("entry.bin");
+    std::thread::scope(|scope| {
+        for k in 0..8u8 {
+            let path = &path;
+            scope.spawn(move || {
+                for _ in 0..20 {
+                    dataset::write_atomic(path, &[k; 4096]).expect("every write succeeds");
+                }
+            });
+        }
+    });
+    let bytes = fs::read(&path).expect("written");
+    assert!(bytes.len() == 4096 && bytes.iter().all(|b| *b == bytes[0]));
+    let names: Vec<_> = fs::read_dir(dir.path())
+        .expect("list")
+        .map(|e| e.expect("entry").file_name())
+        .collect();
+    assert_eq!(names.len(), 1, "{names:?}");
 }

@@ -111,10 +111,9 @@ pub fn run_loaded(
         match *kind {
             MeasureKind::Features => measures.push(Box::new(FeaturesMeasure)),
             MeasureKind::Ransac => {
-                let dataset::CameraModel::Equirectangular(camera) = dataset.camera;
                 sweep = training_stage::choose_threshold(
                     &config.ransac,
-                    camera.azimuth_step_rad(),
+                    dataset.camera.pixel_angle_rad(),
                     config.seed,
                     &training,
                     &mut log,

@@ -37,6 +37,7 @@ pub fn prepare(
     if let Some(folder) = loaded.dataset_folder() {
         let dataset = Dataset::load(&folder)
             .with_context(|| format!("loading the dataset in {}", folder.display()))?;
+        warn_about(&dataset);
         log.finish("dataset", started, Provenance::FromCache);
         return Ok(PreparedDataset {
             dataset,
@@ -64,6 +65,42 @@ pub fn prepare(
         dataset,
         scenario: Some(scenario),
     })
+}
+
+/// Tells the user what in a dataset folder may not be what they meant.
+fn warn_about(dataset: &Dataset) {
+    if !dataset.ignored_columns.is_empty() {
+        eprintln!(
+            "warning: {}: ignoring the columns {:?} (the format reads {})",
+            dataset.image_table.display(),
+            dataset.ignored_columns,
+            dataset::IMAGE_TABLE_COLUMNS.join(", ")
+        );
+    }
+    if let Some(view) = &dataset.view {
+        let (width, height) = dataset.file_camera.size();
+        let (band_width, band_height) = dataset.camera.size();
+        eprintln!(
+            "camera: {width}x{height} images read as a {band_width}x{band_height} panorama ({}x{} samples per pixel, {:.1}% of it inside the camera's view)",
+            view.supersampling(),
+            view.supersampling(),
+            100.0 * view.coverage()
+        );
+        if view.coverage() < 0.99 {
+            eprintln!(
+                "warning: {:.1}% of the panorama lies outside the camera's view or mask and repeats its column's nearest seen pixel; narrow [camera.panorama]'s elevations",
+                100.0 * (1.0 - view.coverage())
+            );
+        }
+    }
+    let shared = dataset.files_in_both_roles();
+    if !shared.is_empty() {
+        eprintln!(
+            "warning: {} image files are in a training run and in an evaluation run (e.g. {:?}): the LUT, the RANSAC threshold and the FAB-MAP vocabulary learn from the images they are evaluated on, and the LUT's poses for those pairs are memorised, not estimated",
+            shared.len(),
+            shared[0]
+        );
+    }
 }
 
 fn image_path(run: &str, index: usize) -> String {

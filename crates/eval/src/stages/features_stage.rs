@@ -34,7 +34,10 @@ pub fn extract_all(
     log: &mut StageLog,
 ) -> Result<ImageFeatures> {
     let started = log.start();
-    let config_key = CacheKey::new("features", FEATURES_VERSION, config, &[]);
+    // The camera decides how an image file becomes the image SURF sees (a
+    // panorama band, an unwarped mirror image), so it is part of the key.
+    let camera_key = CacheKey::of_bytes(&dataset.camera_identity);
+    let config_key = CacheKey::new("features", FEATURES_VERSION, config, &[&camera_key]);
     let dir = cache.entry_dir("features", &config_key)?;
     let wraps = dataset.camera.wraps_horizontally();
     let total = dataset.images.len() as u64;

@@ -519,7 +519,7 @@ pub struct SweepRow {
 /// or keeps the configured one when no candidates are given.
 pub fn choose_threshold(
     section: &RansacSection,
-    azimuth_step_rad: f64,
+    pixel_angle_rad: f64,
     seed: u64,
     data: &TrainingData<'_>,
     log: &mut StageLog,
@@ -538,7 +538,7 @@ pub fn choose_threshold(
     let key = CacheKey::new(
         "ransac-sweep",
         TRAINING_VERSION,
-        &(section, azimuth_step_rad, seed),
+        &(section, pixel_angle_rad, seed),
         &[store_key],
     );
     let path = cache.entry_dir("ransac-sweep", &key)?.join("sweep.json");
@@ -575,7 +575,7 @@ pub fn choose_threshold(
     let candidates: Vec<f64> = section
         .sweep_thresholds_px
         .iter()
-        .map(|px| px * azimuth_step_rad)
+        .map(|px| px * pixel_angle_rad)
         .collect();
     let sweep = pose::sweep_threshold(&training, &candidates, &section.estimator, seed)
         .context("sweeping the RANSAC threshold")?;
