@@ -26,6 +26,7 @@ pub mod camera;
 pub mod format;
 pub mod geometry;
 pub mod ids;
+pub mod import;
 
 pub use camera::{
     AzimuthDirection, CalibrationError, CameraError, CameraModel, Equirectangular, MirrorAxis,
@@ -33,7 +34,8 @@ pub use camera::{
 };
 pub use format::{
     CameraDescription, Dataset, DatasetDescription, DatasetError, EquirectangularDescription,
-    IMAGE_TABLE_COLUMNS, ImageRecord, Run, RunRole, inside_folder, write_atomic, write_description,
+    IMAGE_TABLE_COLUMNS, ImageRecord, OcamcalibDescription, PanoramaDescription,
+    PinholeDescription, Run, RunRole, inside_folder, write_atomic, write_description,
 };
 pub use geometry::{Bearing, BearingPair, RelativePose, WorldPose, wrap_angle};
 pub use ids::{ImageId, PairId};

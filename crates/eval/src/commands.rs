@@ -1,6 +1,7 @@
 //! The commands for people who want one piece of the pipeline: `pose`
-//! (planar relative pose from bearing correspondences) and `fabmap`
-//! (openFABMAP's workflow on bag-of-words files).
+//! (planar relative pose from bearing correspondences), `fabmap`
+//! (openFABMAP's workflow on bag-of-words files) and `import` (other
+//! datasets' layouts as a dataset folder).
 
 use std::fs;
 use std::io::Write;
@@ -159,5 +160,187 @@ pub fn fabmap(args: &FabmapArgs) -> Result<()> {
     if let Some(tree) = &args.tree_out {
         dataset::write_atomic(tree, outputs.tree_csv_text.as_bytes())?;
     }
+    Ok(())
+}
+
+/// Arguments of `eval import`.
+#[derive(clap::Subcommand, Debug)]
+pub enum ImportCommand {
+    /// Tours of the Zillow Indoor Dataset (folders holding zind_data.json and panos/).
+    Zind(ZindArgs),
+    /// A table of poses (image,x,y,psi and optional run,home,room,t) with a camera description.
+    Poses(PosesArgs),
+}
+
+/// Which ZInD rooms the `room` column names.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum RoomLevel {
+    /// Complete rooms (ZInD merges open-plan spaces into one).
+    Complete,
+    /// Partial rooms (one per annotated panorama group: kitchen and dining area apart).
+    Partial,
+}
+
+/// The panorama band the measures read, for `eval import`.
+#[derive(Args, Debug)]
+pub struct BandArgs {
+    /// Width of the panorama the measures read, pixels.
+    #[arg(long, default_value_t = 1024)]
+    pub band_width: u32,
+    /// Height of that panorama, pixels.
+    #[arg(long, default_value_t = 256)]
+    pub band_height: u32,
+    /// Its elevation range, ± degrees about the horizon.
+    #[arg(long, default_value_t = 40.0)]
+    pub band_elevation_deg: f64,
+}
+
+/// Arguments of `eval import zind`.
+#[derive(Args, Debug)]
+pub struct ZindArgs {
+    /// A tour folder (repeat for several tours; each becomes a home per floor).
+    #[arg(long, required = true)]
+    pub input: Vec<PathBuf>,
+    /// The dataset folder to write (images are hard-linked, or copied).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The room granularity of the `room` column.
+    #[arg(long, value_enum, default_value_t = RoomLevel::Complete)]
+    pub rooms: RoomLevel,
+    /// A tour (folder name) whose runs are training runs (repeat). Without
+    /// one, every home's images also form its training run (and the run says so).
+    #[arg(long)]
+    pub training: Vec<String>,
+    /// The panorama band the measures read.
+    #[command(flatten)]
+    pub band: BandArgs,
+    /// Replace a dataset description already in --out.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Arguments of `eval import poses`.
+#[derive(Args, Debug)]
+pub struct PosesArgs {
+    /// The pose table (CSV; image paths relative to its folder).
+    #[arg(long)]
+    pub table: PathBuf,
+    /// A TOML file with the [camera] table (as in dataset.toml).
+    #[arg(long)]
+    pub camera: PathBuf,
+    /// The dataset folder to write (default: the table's folder, so the images stay where they are).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// The dataset's name (default: the output folder's name).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// The run of rows without a run column.
+    #[arg(long, default_value = "run1")]
+    pub run: String,
+    /// The home of rows without a home column.
+    #[arg(long, default_value = "home1")]
+    pub home: String,
+    /// psi is in degrees (default: radians).
+    #[arg(long)]
+    pub degrees: bool,
+    /// A run whose images are training images (repeat). Without one, every
+    /// run's images also form a training run (and the run says so).
+    #[arg(long)]
+    pub training: Vec<String>,
+    /// Replace a dataset description already in --out.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Runs `eval import`.
+pub fn import(command: &ImportCommand) -> Result<()> {
+    use dataset::import;
+    let (imported, out, force) = match command {
+        ImportCommand::Zind(args) => {
+            let options = import::ZindOptions {
+                panorama: dataset::PanoramaDescription {
+                    width: args.band.band_width,
+                    height: args.band.band_height,
+                    elevation_top_deg: args.band.band_elevation_deg,
+                    elevation_bottom_deg: -args.band.band_elevation_deg,
+                },
+                rooms: match args.rooms {
+                    RoomLevel::Complete => import::ZindRooms::Complete,
+                    RoomLevel::Partial => import::ZindRooms::Partial,
+                },
+                training_tours: args.training.clone(),
+            };
+            (
+                import::zind(&args.input, &options)?,
+                args.out.clone(),
+                args.force,
+            )
+        }
+        ImportCommand::Poses(args) => {
+            let out = match &args.out {
+                Some(out) => out.clone(),
+                None => args
+                    .table
+                    .parent()
+                    .map(|p| {
+                        if p.as_os_str().is_empty() {
+                            PathBuf::from(".")
+                        } else {
+                            p.to_path_buf()
+                        }
+                    })
+                    .unwrap_or_else(|| PathBuf::from(".")),
+            };
+            let name = args.name.clone().unwrap_or_else(|| {
+                out.canonicalize()
+                    .ok()
+                    .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+                    .unwrap_or_else(|| "dataset".into())
+            });
+            let options = import::PoseTableOptions {
+                name,
+                camera: import::camera_from_toml(&args.camera)?,
+                run: args.run.clone(),
+                home: args.home.clone(),
+                degrees: args.degrees,
+                training_runs: args.training.clone(),
+            };
+            (import::pose_table(&args.table, &options)?, out, args.force)
+        }
+    };
+    if import::holds_dataset(&out) && !force {
+        anyhow::bail!(
+            "{} already holds a dataset.toml; give --force to replace it",
+            out.display()
+        );
+    }
+    for note in &imported.notes {
+        eprintln!("note: {note}");
+    }
+    let written = imported.write(&out)?;
+    let homes: std::collections::BTreeSet<&str> =
+        written.runs.iter().map(|r| r.home.as_str()).collect();
+    let rooms: std::collections::BTreeSet<(&str, &str)> = written
+        .images
+        .iter()
+        .filter_map(|image| {
+            image
+                .room
+                .as_deref()
+                .map(|room| (written.runs[image.run].home.as_str(), room))
+        })
+        .collect();
+    eprintln!(
+        "wrote {}: {} images in {} runs, {} homes, {} rooms",
+        out.display(),
+        written.images.len(),
+        written.runs.len(),
+        homes.len(),
+        rooms.len()
+    );
+    eprintln!(
+        "run the experiment on it with a configuration holding\n\n[dataset]\nsource = \"folder\"\npath = \"{}\"\n",
+        out.display()
+    );
     Ok(())
 }

@@ -1,5 +1,5 @@
 //! `eval`: the chapter's experiment from one configuration file, and the
-//! `pose` and `fabmap` commands for people who want one piece.
+//! `pose`, `fabmap` and `import` commands for people who want one piece.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -28,6 +28,9 @@ enum Command {
     Pose(eval::commands::PoseArgs),
     /// FAB-MAP on bag-of-words files, like openFABMAP's command-line tool.
     Fabmap(eval::commands::FabmapArgs),
+    /// Write another dataset's layout (ZInD, a pose table) as a dataset folder.
+    #[command(subcommand)]
+    Import(eval::commands::ImportCommand),
 }
 
 fn main() -> ExitCode {
@@ -35,6 +38,7 @@ fn main() -> ExitCode {
     let result = match (cli.command, cli.config) {
         (Some(Command::Pose(args)), _) => eval::commands::pose(&args),
         (Some(Command::Fabmap(args)), _) => eval::commands::fabmap(&args),
+        (Some(Command::Import(command)), _) => eval::commands::import(&command),
         (None, Some(config)) => eval::config::load(&config).and_then(|loaded| {
             if loaded.config.sweep.is_some() {
                 eval::sweep::run(&loaded, &cli.cache_dir, &cli.reports_dir).map(|_| ())
