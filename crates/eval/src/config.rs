@@ -124,8 +124,10 @@ impl HomesimPreset {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PairsConfig {
-    /// Fraction of all unordered evaluation pairs drawn without replacement (default 0.1).
-    pub fraction: f64,
+    /// Fraction of all unordered evaluation pairs drawn without replacement.
+    /// Default: every pair when the evaluation images have at most
+    /// [`ALL_PAIRS_UP_TO`] pairs, else 0.1 (the chapter's).
+    pub fraction: Option<f64>,
     /// Fraction of the training run's unordered pairs that train the LUTs,
     /// the RANSAC sweep and the same-place models, drawn without
     /// replacement (default 1.0: every pair, as the chapter's LUT). Below 1, for
@@ -136,8 +138,41 @@ pub struct PairsConfig {
 impl Default for PairsConfig {
     fn default() -> Self {
         Self {
-            fraction: 0.1,
+            fraction: None,
             training_fraction: 1.0,
+        }
+    }
+}
+
+/// Datasets with at most this many evaluation pairs evaluate every pair
+/// unless `[pairs] fraction` says otherwise.
+pub const ALL_PAIRS_UP_TO: u64 = 200_000;
+
+/// Datasets with at least this many evaluation images give FAB-MAP every
+/// 10th (the chapter's protocol) unless `[fabmap_protocol] every` says
+/// otherwise; smaller ones give it every image.
+pub const FABMAP_EVERY_10TH_FROM: usize = 1000;
+
+impl PairsConfig {
+    /// The fraction of evaluation pairs drawn from `total` pairs, and
+    /// whether it is the default's choice.
+    pub fn fraction_for(&self, total: u64) -> (f64, bool) {
+        match self.fraction {
+            Some(fraction) => (fraction, false),
+            None if total <= ALL_PAIRS_UP_TO => (1.0, true),
+            None => (0.1, true),
+        }
+    }
+}
+
+impl FabmapProtocol {
+    /// FAB-MAP's k for `images` evaluation images, and whether it is the
+    /// default's choice.
+    pub fn every_for(&self, images: usize) -> (usize, bool) {
+        match self.every {
+            Some(every) => (every, false),
+            None if images >= FABMAP_EVERY_10TH_FROM => (10, true),
+            None => (1, true),
         }
     }
 }
@@ -146,8 +181,10 @@ impl Default for PairsConfig {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FabmapProtocol {
-    /// FAB-MAP sees every k-th evaluation image (default 10).
-    pub every: usize,
+    /// FAB-MAP sees every k-th evaluation image. Default: 10 (the
+    /// chapter's) when the evaluation runs have at least
+    /// [`FABMAP_EVERY_10TH_FROM`] images, else 1.
+    pub every: Option<usize>,
     /// At most this many training descriptors, drawn with the FAB-MAP seed,
     /// feed k-means (default 40 000): each iteration costs k × n × dim.
     pub vocabulary_descriptors: usize,
@@ -156,7 +193,7 @@ pub struct FabmapProtocol {
 impl Default for FabmapProtocol {
     fn default() -> Self {
         Self {
-            every: 10,
+            every: None,
             vocabulary_descriptors: 40_000,
         }
     }
@@ -309,6 +346,22 @@ pub struct RansacSection {
     /// Training pairs further apart than this are left out of the sweep,
     /// metres (default 1.5): the pose is only meaningful where views overlap.
     pub sweep_max_baseline_m: f64,
+    /// RANSAC's poses are estimated with this many seeds (the run's seed,
+    /// then seed + 1, …) for the spread of the pose-success table; the
+    /// rankings use the first. Default: 5 up to [`ALL_PAIRS_UP_TO`]
+    /// evaluation pairs (where one seed's luck shows), else 1. At most 100.
+    pub pose_seeds: Option<usize>,
+}
+
+impl RansacSection {
+    /// The number of RANSAC seeds for `pairs` evaluation pairs.
+    pub fn pose_seeds_for(&self, pairs: u64) -> usize {
+        match self.pose_seeds {
+            Some(seeds) => seeds,
+            None if pairs <= ALL_PAIRS_UP_TO => 5,
+            None => 1,
+        }
+    }
 }
 
 impl Default for RansacSection {
@@ -318,6 +371,7 @@ impl Default for RansacSection {
             sweep_thresholds_px: vec![0.5, 1.0, 2.0, 3.0, 5.0, 8.0],
             sweep_max_pairs: 4000,
             sweep_max_baseline_m: 1.5,
+            pose_seeds: None,
         }
     }
 }
@@ -418,11 +472,10 @@ fn validate(loaded: &LoadedConfig) -> Result<()> {
             config.name
         );
     }
-    if !(config.pairs.fraction > 0.0 && config.pairs.fraction <= 1.0) {
-        bail!(
-            "pairs.fraction: must be in (0, 1], got {}",
-            config.pairs.fraction
-        );
+    if let Some(fraction) = config.pairs.fraction
+        && !(fraction > 0.0 && fraction <= 1.0)
+    {
+        bail!("pairs.fraction: must be in (0, 1], got {fraction}");
     }
     if !(config.pairs.training_fraction > 0.0 && config.pairs.training_fraction <= 1.0) {
         bail!(
@@ -430,7 +483,7 @@ fn validate(loaded: &LoadedConfig) -> Result<()> {
             config.pairs.training_fraction
         );
     }
-    if config.fabmap_protocol.every == 0 {
+    if config.fabmap_protocol.every == Some(0) {
         bail!("fabmap_protocol.every: must be at least 1");
     }
     if config.fabmap_protocol.vocabulary_descriptors == 0 {
@@ -511,6 +564,11 @@ fn validate(loaded: &LoadedConfig) -> Result<()> {
         .estimator
         .validate()
         .map_err(|e| anyhow::anyhow!("ransac.estimator: {e}"))?;
+    if let Some(seeds) = config.ransac.pose_seeds
+        && !(1..=100).contains(&seeds)
+    {
+        bail!("ransac.pose_seeds: must be from 1 to 100, got {seeds}");
+    }
     config
         .lut
         .validate()
@@ -589,7 +647,17 @@ mod tests {
     fn minimal_config_takes_the_defaults() {
         let loaded = load_text(MINIMAL).expect("valid");
         assert_eq!(loaded.config.measures.len(), 11);
-        assert_eq!(loaded.config.pairs.fraction, 0.1);
+        assert_eq!(loaded.config.pairs.fraction, None);
+        assert_eq!(
+            loaded.config.pairs.fraction_for(ALL_PAIRS_UP_TO),
+            (1.0, true)
+        );
+        assert_eq!(
+            loaded.config.pairs.fraction_for(ALL_PAIRS_UP_TO + 1),
+            (0.1, true)
+        );
+        assert_eq!(loaded.config.fabmap_protocol.every_for(999), (1, true));
+        assert_eq!(loaded.config.fabmap_protocol.every_for(1000), (10, true));
         let homesim = loaded.homesim().expect("preset").expect("synthetic");
         assert_eq!(
             homesim.runs.len(),

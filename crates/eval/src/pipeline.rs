@@ -61,12 +61,8 @@ pub fn run_loaded(
     let features = features_stage::extract_all(dataset, &config.features, &cache, &mut log)?;
     print_dataset(dataset, &features);
 
-    let sets = matching_stage::pair_sets(
-        dataset,
-        &config.pairs,
-        config.fabmap_protocol.every,
-        config.seed,
-    )?;
+    let mut sets =
+        matching_stage::pair_sets(dataset, &config.pairs, &config.fabmap_protocol, config.seed)?;
     eprintln!(
         "pairs: {} evaluation (of {} images), {} training, FAB-MAP sequence of {} images",
         sets.evaluation.len(),
@@ -152,6 +148,26 @@ pub fn run_loaded(
             &mut log,
         )?);
     }
+    // RANSAC's pose again under more seeds, for the pose table's spread.
+    let mut ransac_reseeded = Vec::new();
+    if let Some(measure) = &ransac {
+        sets.protocol.ransac_pose_seeds =
+            config.ransac.pose_seeds_for(sets.evaluation.len() as u64);
+        for k in 1..sets.protocol.ransac_pose_seeds as u64 {
+            let reseeded = RansacMeasure {
+                seed: measure.seed.wrapping_add(k),
+                ..measure.clone()
+            };
+            ransac_reseeded.push(scoring::score_all(
+                &reseeded,
+                &evaluation_store,
+                &evaluation_key,
+                &features,
+                &cache,
+                &mut log,
+            )?);
+        }
+    }
     let fabmap = if config.measures.contains(&MeasureKind::Fabmap) {
         Some(fabmap_stage::run(
             &config.fabmap,
@@ -193,7 +209,14 @@ pub fn run_loaded(
     )?;
     let evaluated: Vec<EvaluatedMeasure> = scores
         .iter()
-        .map(|s| EvaluatedMeasure::from_pairwise(s, &truth, &homes, &config.evaluation))
+        .map(|s| {
+            let reseeded: &[MeasureScores] = if s.label == RansacMeasure::LABEL {
+                &ransac_reseeded
+            } else {
+                &[]
+            };
+            EvaluatedMeasure::from_pairwise(s, &truth, &homes, &config.evaluation, reseeded)
+        })
         .chain(
             fabmap
                 .as_ref()
@@ -233,6 +256,7 @@ pub fn run_loaded(
         evaluated: &evaluated,
         sweep: sweep.as_ref(),
         training_pairs: sets.training.len() as u64,
+        protocol: &sets.protocol,
         timings: &timings,
         heat_map: heat_map.as_ref(),
         log: &log,

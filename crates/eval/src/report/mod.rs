@@ -53,8 +53,15 @@ pub struct LutTableSummary {
 pub struct DatasetSummary {
     /// The dataset's name.
     pub name: String,
+    /// Whether the homes are the project's synthetic ones (else a dataset folder).
+    pub synthetic: bool,
     /// The homes, in the order of the confusion matrices' rows.
     pub homes: Vec<String>,
+    /// The rooms (`home/room`), in the order of the room confusion
+    /// matrices' rows; empty without room labels.
+    pub rooms: Vec<String>,
+    /// The pair fraction and FAB-MAP's k as applied to this dataset.
+    pub protocol: crate::stages::matching_stage::Protocol,
     /// One entry per run.
     pub runs: Vec<RunSummary>,
     /// Evaluated pairs (the sample).
@@ -96,11 +103,18 @@ pub struct ThresholdChoice {
 pub struct MeasureSummary {
     /// `Features`, `RANSAC`, `LUT128`, …
     pub label: String,
-    /// The metrics.
+    /// The metrics (home recognition and pose success).
     pub metrics: metrics::MetricsSummary,
+    /// Room recognition within homes, with room labels: the same metrics
+    /// over the pairs of one home whose images both have a room, "correct"
+    /// meaning the same room.
+    pub rooms: Option<metrics::MetricsSummary>,
     /// Pairs for which the measure had no pose (too few correspondences or
     /// no model), for measures that estimate poses.
     pub pairs_without_pose: Option<u64>,
+    /// Pose success of same-home pairs by camera distance, for measures
+    /// that estimate poses.
+    pub pose_by_distance: Option<Vec<write::PoseSuccessBin>>,
     /// Reliability, Brier score and log-loss, for measures whose
     /// similarity is a probability.
     pub calibration: Option<write::MeasureCalibration>,

@@ -43,14 +43,21 @@ pub fn markdown(summary: &Summary, timings: &[PerPairTiming], same_place_radius_
         "# {}: the chapter's tables, ours beside the chapter's\n",
         summary.name
     );
+    let provenance = if summary.dataset.synthetic {
+        "The homes are the project's synthetic ones, so the numbers differ from the chapter's; \
+         the ordering of the measures is what should carry over."
+    } else {
+        "A recorded dataset: the chapter's numbers beside ours come from other homes and \
+         another robot."
+    };
     let _ = writeln!(
         out,
-        "Dataset `{}`: {} evaluation pairs ({} same-home). Our homes are synthetic, so the numbers \
-         differ from the chapter's; the ordering of the measures is what should carry over.\n",
+        "Dataset `{}`: {} evaluation pairs ({} same-home). {provenance}\n",
         summary.dataset.name,
         summary.dataset.evaluation_pairs,
         summary.measures.first().map_or(0, |m| m.metrics.positives),
     );
+    protocol_note(&mut out, summary);
 
     let _ = writeln!(
         out,
@@ -84,6 +91,8 @@ pub fn markdown(summary: &Summary, timings: &[PerPairTiming], same_place_radius_
             "They differ: on this dataset the chapter's ordering does not carry over (README.md, \"Results\", discusses why)."
         }
     );
+
+    room_table(&mut out, &all, summary.dataset.rooms.len());
 
     let _ = writeln!(out, "## Table 4.1: links among the top K pairs, by home\n");
     for m in &all {
@@ -137,6 +146,7 @@ pub fn markdown(summary: &Summary, timings: &[PerPairTiming], same_place_radius_
         "\nThe chapter: pose false-alarm rate at recall 0.07 is about 0.00086 for RANSAC and 0.00033 for LUT16.\n"
     );
 
+    pose_distance_table(&mut out, &all, summary);
     calibration_table(&mut out, &all, same_place_radius_m);
     occupancy_table(&mut out, &summary.lut_tables);
 
@@ -163,6 +173,157 @@ pub fn markdown(summary: &Summary, timings: &[PerPairTiming], same_place_radius_
     }
     out.push_str(&crate::stages::realism::markdown(&summary.realism));
     out
+}
+
+/// How the evaluated pairs and FAB-MAP's images were chosen, and what a
+/// single home means for the home-recognition tables.
+fn protocol_note(out: &mut String, summary: &Summary) {
+    let p = &summary.dataset.protocol;
+    let pairs = if p.pair_fraction >= 1.0 {
+        format!(
+            "every one of the {} pairs of evaluation images",
+            p.all_evaluation_pairs
+        )
+    } else {
+        format!(
+            "a fraction {} of the {} pairs of evaluation images",
+            p.pair_fraction, p.all_evaluation_pairs
+        )
+    };
+    let pairs_why = if p.pair_fraction_by_default {
+        format!(
+            " (the default: every pair up to {} pairs, a tenth beyond, as the chapter)",
+            crate::config::ALL_PAIRS_UP_TO
+        )
+    } else {
+        " (`[pairs] fraction`)".to_string()
+    };
+    let every_why = if p.fabmap_every_by_default {
+        format!(
+            " (the default: every 10th from {} evaluation images, as the chapter, else every image)",
+            crate::config::FABMAP_EVERY_10TH_FROM
+        )
+    } else {
+        " (`[fabmap_protocol] every`)".to_string()
+    };
+    let fabmap = match p.fabmap_every {
+        1 => "every evaluation image".to_string(),
+        k => format!("every {k}th evaluation image"),
+    };
+    let _ = writeln!(
+        out,
+        "Evaluated: {pairs}{pairs_why}. FAB-MAP sees {fabmap}{every_why}.\n"
+    );
+    if p.files_in_both_roles > 0 {
+        let _ = writeln!(
+            out,
+            "**Training shares {} image files with the evaluation**: the LUT tables, the same-place \
+             models, the RANSAC threshold and the FAB-MAP vocabulary learned from the pairs they are \
+             evaluated on, so the learned measures' numbers (the LUT's poses above all) are \
+             memorised, not estimated. Give the dataset a training run of other images.\n",
+            p.files_in_both_roles
+        );
+    }
+    if summary.dataset.homes.len() < 2 {
+        let _ = writeln!(
+            out,
+            "**One home only**: every pair is a same-home pair, so home recognition (Tables 4.1–4.2, \
+             the home ROC) cannot tell the measures apart and the ordering below means nothing. \
+             Read room recognition and pose success instead.\n"
+        );
+    }
+}
+
+/// Pose success of same-home pairs by camera distance: meaningful on any
+/// dataset, also one without cross-home pairs (where the pose ROC is not).
+fn pose_distance_table(out: &mut String, all: &[&MeasureSummary], summary: &Summary) {
+    let measures: Vec<(&str, &Vec<super::write::PoseSuccessBin>)> = all
+        .iter()
+        .filter_map(|m| {
+            m.pose_by_distance
+                .as_ref()
+                .map(|bins| (m.label.as_str(), bins))
+        })
+        .collect();
+    let Some((_, first)) = measures.first() else {
+        return;
+    };
+    let threshold = summary.config["evaluation"]["pose_success_threshold_rad"]
+        .as_f64()
+        .map_or(String::new(), |t| format!(" within {t} rad"));
+    let _ = writeln!(out, "## Pose success by distance\n");
+    let _ = writeln!(
+        out,
+        "Same-home pairs whose estimated θ is{threshold} of the truth (a pair without a pose fails), \
+         by the distance between the cameras. Brackets: the lowest and highest rate over {} \
+         RANSAC seeds (`[ransac] pose_seeds`); the LUT measures do not depend on a seed.\n",
+        summary.dataset.protocol.ransac_pose_seeds
+    );
+    let range = |b: &super::write::PoseSuccessBin| match b.to_m {
+        Some(to) => format!("{}–{} m", b.from_m, to),
+        None => format!("≥ {} m", b.from_m),
+    };
+    let headers: Vec<String> = first
+        .iter()
+        .map(|b| format!("{} ({} pairs)", range(b), b.pairs))
+        .collect();
+    let _ = writeln!(out, "| measure | {} |", headers.join(" | "));
+    let _ = writeln!(out, "|---|{}", "---|".repeat(headers.len()));
+    for (label, bins) in &measures {
+        let cells: Vec<String> = bins
+            .iter()
+            .map(|b| match (b.pairs, b.correct_over_seeds) {
+                (0, _) => "–".to_string(),
+                (n, None) => format!("{:.2}", b.correct as f64 / n as f64),
+                (n, Some((low, high))) => format!(
+                    "{:.2} [{:.2}–{:.2}]",
+                    b.correct as f64 / n as f64,
+                    low as f64 / n as f64,
+                    high as f64 / n as f64
+                ),
+            })
+            .collect();
+        let _ = writeln!(out, "| {label} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(out);
+}
+
+/// Room recognition within homes: the home tables' numbers with "same
+/// room" as the correct link.
+fn room_table(out: &mut String, all: &[&MeasureSummary], rooms: usize) {
+    if all.iter().all(|m| m.rooms.is_none()) {
+        return;
+    }
+    let _ = writeln!(out, "## Room recognition within homes\n");
+    let _ = writeln!(
+        out,
+        "Pairs of one home whose images both have a room ({rooms} rooms); a link is correct when \
+         both images are of the same room. Cross-room links are counted in the top K of these pairs.\n"
+    );
+    let _ = writeln!(
+        out,
+        "| measure | onset [95 % bootstrap interval] | pairs | same-room pairs | cross-room links in top K | room AUC |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|---|---|");
+    for m in all {
+        let Some(r) = &m.rooms else { continue };
+        let c = &r.confusion;
+        let cross = c.cross_home_links();
+        let _ = writeln!(
+            out,
+            "| {} | {} [{}, {}] | {} | {} | {} of {} | {} |",
+            m.label,
+            r.home.onset.onset,
+            r.home.onset.lower,
+            r.home.onset.upper,
+            r.pairs,
+            r.positives,
+            cross,
+            c.links(),
+            r.home.area.map_or("–".to_string(), |v| format!("{v:.4}")),
+        );
+    }
+    let _ = writeln!(out);
 }
 
 /// How the training counts fill each LUT table.

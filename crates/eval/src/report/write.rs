@@ -32,16 +32,70 @@ pub struct EvaluatedMeasure {
     pub pair_ids: Vec<PairId>,
     /// Their scores and correctness, index-aligned with `pair_ids`.
     pub pairs: Vec<ScoredPair>,
+    /// Room recognition within homes: the pairs of one home whose images
+    /// both have a room, with room indices in place of home indices (and
+    /// no pose correctness: pose success is the home tables'); `None`
+    /// without room labels.
+    pub room_pairs: Option<Vec<ScoredPair>>,
     /// Per pair, the chapter's similarity and the estimated θ (pairwise
     /// measures only), for `pairs.parquet`.
     pub columns: Option<(Vec<f64>, Vec<Option<f64>>)>,
     /// Pairs without a pose estimate (pose measures only).
     pub pairs_without_pose: Option<u64>,
+    /// Pose success of same-home pairs by camera distance (pose measures only).
+    pub pose_by_distance: Option<Vec<PoseSuccessBin>>,
     /// How well the similarity predicts "same home" and "same place", for
     /// measures whose similarity is a probability.
     pub calibration: Option<MeasureCalibration>,
     /// The prior of a same-place probability.
     pub prior: Option<crate::stages::scoring::PriorChoice>,
+}
+
+/// The upper ends of the distance bins of the pose-success table, metres
+/// (the last bin is open).
+pub const POSE_DISTANCE_BINS_M: [f64; 3] = [1.0, 2.0, 4.0];
+
+/// Pose success of the same-home pairs whose cameras are in one distance bin.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct PoseSuccessBin {
+    /// Lower end of the bin, metres.
+    pub from_m: f64,
+    /// Upper end, metres (`None`: open).
+    pub to_m: Option<f64>,
+    /// Same-home pairs in the bin.
+    pub pairs: u64,
+    /// Of them, pairs whose estimated θ is within the pose-success threshold
+    /// (a pair without a pose counts as a failure).
+    pub correct: u64,
+    /// The fewest and most correct pairs over the measure's seeds, for a
+    /// measure estimated with several (RANSAC on small datasets).
+    pub correct_over_seeds: Option<(u64, u64)>,
+}
+
+impl PoseSuccessBin {
+    /// The bins of same-home pairs given as (distance, pose correct).
+    pub fn table(pairs: impl Iterator<Item = (f64, bool)>) -> Vec<Self> {
+        let mut bins: Vec<Self> = std::iter::once(0.0)
+            .chain(POSE_DISTANCE_BINS_M)
+            .enumerate()
+            .map(|(k, from_m)| Self {
+                from_m,
+                to_m: POSE_DISTANCE_BINS_M.get(k).copied(),
+                pairs: 0,
+                correct: 0,
+                correct_over_seeds: None,
+            })
+            .collect();
+        for (distance, correct) in pairs {
+            let k = POSE_DISTANCE_BINS_M
+                .iter()
+                .position(|&to| distance < to)
+                .unwrap_or(POSE_DISTANCE_BINS_M.len());
+            bins[k].pairs += 1;
+            bins[k].correct += u64::from(correct);
+        }
+        bins
+    }
 }
 
 /// The calibration of a probabilistic measure's similarity against the two
@@ -110,14 +164,17 @@ impl MeasureCalibration {
 
 impl EvaluatedMeasure {
     /// A pairwise measure on the evaluation pairs.
+    /// `reseeded` holds the same measure's scores under other seeds (its
+    /// poses' spread enters the pose-success table).
     pub fn from_pairwise(
         scores: &MeasureScores,
         truth: &[PairTruth],
         home_names: &[String],
         config: &metrics::MetricsConfig,
+        reseeded: &[MeasureScores],
     ) -> Result<Self> {
         let pose_threshold_rad = config.pose_success_threshold_rad;
-        let pairs = scores
+        let pairs: Vec<ScoredPair> = scores
             .scores
             .iter()
             .zip(truth)
@@ -134,6 +191,10 @@ impl EvaluatedMeasure {
                 },
             })
             .collect();
+        let room_pairs = room_pairs(pairs.iter().zip(truth).map(|(p, t)| {
+            let rooms = (t.home_i == t.home_j).then_some((t.room_i, t.room_j));
+            (p, rooms)
+        }));
         let calibration = scores
             .similarity_is_probability
             .then(|| {
@@ -151,8 +212,37 @@ impl EvaluatedMeasure {
             })
             .transpose()
             .with_context(|| format!("calibrating {}", scores.label))?;
+        let pose_table = |scores: &MeasureScores| {
+            PoseSuccessBin::table(
+                scores
+                    .scores
+                    .iter()
+                    .zip(truth)
+                    .filter(|(_, t)| t.home_i == t.home_j)
+                    .map(|(s, t)| {
+                        let correct = s.theta_rad.is_some_and(|theta| {
+                            metrics::pose_success(theta, t.pose.theta_rad, pose_threshold_rad)
+                        });
+                        (t.baseline_m, correct)
+                    }),
+            )
+        };
+        let pose_by_distance = scores.estimates_pose.then(|| {
+            let mut bins = pose_table(scores);
+            if !reseeded.is_empty() {
+                let others: Vec<Vec<PoseSuccessBin>> = reseeded.iter().map(pose_table).collect();
+                for (k, bin) in bins.iter_mut().enumerate() {
+                    let counts = others.iter().map(|o| o[k].correct).chain([bin.correct]);
+                    let (low, high) =
+                        counts.fold((u64::MAX, 0), |(lo, hi), c| (lo.min(c), hi.max(c)));
+                    bin.correct_over_seeds = Some((low, high));
+                }
+            }
+            bins
+        });
         Ok(Self {
             label: scores.label.clone(),
+            pose_by_distance,
             poses: if scores.estimates_pose {
                 Poses::Estimated
             } else {
@@ -160,6 +250,7 @@ impl EvaluatedMeasure {
             },
             pair_ids: truth.iter().map(|t| t.pair).collect(),
             pairs,
+            room_pairs,
             columns: Some((
                 scores.scores.iter().map(|s| s.similarity).collect(),
                 scores.scores.iter().map(|s| s.theta_rad).collect(),
@@ -192,7 +283,7 @@ impl EvaluatedMeasure {
                     .expect("listed home") as u16,
             )
         };
-        let pairs = result
+        let pairs: Vec<ScoredPair> = result
             .pairs
             .iter()
             .zip(&result.scores)
@@ -203,6 +294,14 @@ impl EvaluatedMeasure {
                 pose_correct: None,
             })
             .collect();
+        let rooms = crate::stages::scoring::room_indices(dataset);
+        let room_pairs = room_pairs(pairs.iter().zip(&result.pairs).map(|(scored, p)| {
+            let same_home = dataset.home_of(p.lo()) == dataset.home_of(p.hi());
+            (
+                scored,
+                same_home.then(|| (rooms[p.lo().index()], rooms[p.hi().index()])),
+            )
+        }));
         let calibrated: Vec<CalibratedPair> = result
             .pairs
             .iter()
@@ -222,12 +321,34 @@ impl EvaluatedMeasure {
             poses: Poses::NotEstimated,
             pair_ids: result.pairs.clone(),
             pairs,
+            room_pairs,
             columns: None,
             pairs_without_pose: None,
+            pose_by_distance: None,
             calibration: Some(calibration),
             prior: None,
         })
     }
+}
+
+/// The room-recognition pairs (see [`EvaluatedMeasure::room_pairs`]) of
+/// scored pairs, each with its two rooms when its images are of one home;
+/// `None` when no pair of one home has rooms on both images.
+fn room_pairs<'a>(
+    pairs: impl Iterator<Item = (&'a ScoredPair, Option<(Option<u16>, Option<u16>)>)>,
+) -> Option<Vec<ScoredPair>> {
+    let within: Vec<ScoredPair> = pairs
+        .filter_map(|(pair, rooms)| match rooms {
+            Some((Some(i), Some(j))) => Some(ScoredPair {
+                home_i: HomeId(i),
+                home_j: HomeId(j),
+                pose_correct: None,
+                ..*pair
+            }),
+            _ => None,
+        })
+        .collect();
+    (!within.is_empty()).then_some(within)
 }
 
 /// The log-likelihood grid of one training pair for the heat map.
@@ -313,6 +434,8 @@ pub struct ReportInputs<'a> {
     pub sweep: Option<&'a SweepResult>,
     /// Training pairs matched.
     pub training_pairs: u64,
+    /// The pair fraction and FAB-MAP's k as applied.
+    pub protocol: &'a crate::stages::matching_stage::Protocol,
     /// Time per pair of matching and of each measure.
     pub timings: &'a [PerPairTiming],
     /// The LUT heat map, if a LUT measure ran.
@@ -337,6 +460,8 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
     let mut home_curves = Vec::new();
     let mut zoom_curves = Vec::new();
     let mut pose_curves = Vec::new();
+    let mut room_curves = Vec::new();
+    let rooms = crate::stages::scoring::room_names(dataset);
     let mut page = Vec::new();
     let positions = placed_positions(dataset);
     for m in inputs.evaluated {
@@ -408,9 +533,26 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             has_svg: true,
             caption: format!("{title} (red: between homes)"),
         });
+        let room_metrics = match &m.room_pairs {
+            Some(pairs) => {
+                let evaluation =
+                    metrics::evaluate(pairs, rooms.len(), Poses::NotEstimated, &config.evaluation)
+                        .map_err(|e| anyhow!("evaluating {} on rooms: {e}", m.label))?;
+                if let Some(roc) = &evaluation.home_roc {
+                    room_curves.push(Curve {
+                        label: m.label.clone(),
+                        points: thinned(&roc.curve_points(), 1.0, 1.0),
+                    });
+                }
+                Some(evaluation.summary)
+            }
+            None => None,
+        };
         let summary = MeasureSummary {
             label: m.label.clone(),
             metrics: evaluation.summary,
+            rooms: room_metrics,
+            pose_by_distance: m.pose_by_distance.clone(),
             pairs_without_pose: m.pairs_without_pose,
             calibration: m.calibration.clone(),
             same_place_prior: m.prior,
@@ -442,6 +584,13 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             &pose_curves,
             config.evaluation.zoom_false_alarm_rate_max * 10.0,
             0.2,
+        ),
+        (
+            "roc_room",
+            "Room recognition within homes",
+            &room_curves,
+            1.0,
+            1.0,
         ),
     ] {
         if curves.is_empty() {
@@ -509,13 +658,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
         name: config.name.clone(),
         versions: versions(),
         config: serde_json::to_value(config)?,
-        dataset: dataset_summary(
-            dataset,
-            inputs.features,
-            inputs.homes,
-            inputs.truth.len() as u64,
-            inputs.training_pairs,
-        ),
+        dataset: dataset_summary(inputs, rooms),
         ransac_threshold: inputs.sweep.map(|s| ThresholdChoice {
             chosen_rad: s.chosen_rad,
             sweep: serde_json::to_value(s).expect("the sweep serialises"),
@@ -623,13 +766,9 @@ fn evaluation_positions(dataset: &Dataset, positions: &[(f64, f64)]) -> Vec<(f64
         .collect()
 }
 
-fn dataset_summary(
-    dataset: &Dataset,
-    features: &ImageFeatures,
-    homes: &[String],
-    evaluation_pairs: u64,
-    training_pairs: u64,
-) -> DatasetSummary {
+fn dataset_summary(inputs: &ReportInputs<'_>, rooms: Vec<String>) -> DatasetSummary {
+    let dataset = &inputs.prepared.dataset;
+    let features = inputs.features;
     let runs = dataset
         .runs
         .iter()
@@ -653,10 +792,13 @@ fn dataset_summary(
         .collect();
     DatasetSummary {
         name: dataset.name.clone(),
-        homes: homes.to_vec(),
+        synthetic: inputs.prepared.scenario.is_some(),
+        homes: inputs.homes.to_vec(),
+        rooms,
+        protocol: inputs.protocol.clone(),
         runs,
-        evaluation_pairs,
-        training_pairs,
+        evaluation_pairs: inputs.truth.len() as u64,
+        training_pairs: inputs.training_pairs,
     }
 }
 

@@ -13,7 +13,7 @@ use dataset::{Dataset, ImageId, PairId, RunRole};
 use rayon::prelude::*;
 
 use crate::cache::Cache;
-use crate::config::PairsConfig;
+use crate::config::{FabmapProtocol, PairsConfig};
 use crate::progress;
 use crate::stages::features_stage::ImageFeatures;
 use crate::stages::{Provenance, StageLog};
@@ -28,6 +28,28 @@ pub struct PairSets {
     /// Every k-th image of the evaluation runs, run after run, in temporal
     /// order (FAB-MAP's sequence).
     pub fabmap_sequence: Vec<ImageId>,
+    /// The protocol as applied to this dataset.
+    pub protocol: Protocol,
+}
+
+/// The pair fraction and FAB-MAP's k as applied to a dataset, and whether
+/// each was the default's choice for the dataset's size (the report says so).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Protocol {
+    /// Unordered pairs of evaluation images.
+    pub all_evaluation_pairs: u64,
+    /// The fraction of them evaluated.
+    pub pair_fraction: f64,
+    /// Whether the fraction is the default's choice.
+    pub pair_fraction_by_default: bool,
+    /// FAB-MAP sees every k-th evaluation image.
+    pub fabmap_every: usize,
+    /// Whether k is the default's choice.
+    pub fabmap_every_by_default: bool,
+    /// Seeds RANSAC's poses are estimated with (`[ransac] pose_seeds`).
+    pub ransac_pose_seeds: usize,
+    /// Image files in a training run and in an evaluation run.
+    pub files_in_both_roles: usize,
 }
 
 /// Mixed into the run's seed for the sample of training pairs, so that it is
@@ -38,9 +60,14 @@ const TRAINING_SAMPLE_SALT: u64 = 0x7472_6169_6e69_6e67;
 pub fn pair_sets(
     dataset: &Dataset,
     config: &PairsConfig,
-    fabmap_every: usize,
+    fabmap: &FabmapProtocol,
     seed: u64,
 ) -> Result<PairSets> {
+    let evaluation_count = (0..dataset.runs.len())
+        .filter(|&run| dataset.runs[run].role == RunRole::Evaluation)
+        .map(|run| dataset.run_images(run).len())
+        .sum::<usize>();
+    let (fabmap_every, fabmap_every_by_default) = fabmap.every_for(evaluation_count);
     let mut evaluation_images = Vec::new();
     let mut training = Vec::new();
     let mut fabmap_sequence = Vec::new();
@@ -71,11 +98,13 @@ pub fn pair_sets(
         bail!("the dataset needs a training run with at least two images (role = \"training\")");
     }
     training.sort_unstable();
-    let evaluation = correspondences::sample_pairs(&evaluation_images, config.fraction, seed)?;
+    let n = evaluation_images.len() as u64;
+    let all_evaluation_pairs = n * (n - 1) / 2;
+    let (pair_fraction, pair_fraction_by_default) = config.fraction_for(all_evaluation_pairs);
+    let evaluation = correspondences::sample_pairs(&evaluation_images, pair_fraction, seed)?;
     if evaluation.is_empty() {
         bail!(
-            "pairs.fraction {} of {} evaluation images gives no pair",
-            config.fraction,
+            "pairs.fraction {pair_fraction} of {} evaluation images gives no pair",
             evaluation_images.len()
         );
     }
@@ -83,6 +112,15 @@ pub fn pair_sets(
         evaluation,
         training,
         fabmap_sequence,
+        protocol: Protocol {
+            all_evaluation_pairs,
+            pair_fraction,
+            pair_fraction_by_default,
+            fabmap_every,
+            fabmap_every_by_default,
+            ransac_pose_seeds: 1,
+            files_in_both_roles: dataset.files_in_both_roles().len(),
+        },
     })
 }
 

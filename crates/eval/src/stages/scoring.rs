@@ -133,9 +133,14 @@ pub struct RansacMeasure {
     pub seed: u64,
 }
 
+impl RansacMeasure {
+    /// The measure's label.
+    pub const LABEL: &str = "RANSAC";
+}
+
 impl PairMeasure for RansacMeasure {
     fn label(&self) -> String {
-        "RANSAC".into()
+        Self::LABEL.into()
     }
     fn estimates_pose(&self) -> bool {
         true
@@ -384,6 +389,10 @@ pub struct PairTruth {
     pub home_i: u16,
     /// Home index of image j.
     pub home_j: u16,
+    /// Room index of image i (in the order of [`room_names`]), if it has a room.
+    pub room_i: Option<u16>,
+    /// Room index of image j.
+    pub room_j: Option<u16>,
     /// The true relative pose of the cameras.
     pub pose: RelativePose,
     /// Distance between the two cameras, metres (meaningful within a home).
@@ -401,9 +410,41 @@ pub fn home_names(dataset: &Dataset) -> Vec<String> {
     homes
 }
 
+/// The distinct rooms of the dataset's images, each as `home/room`, in
+/// order of first appearance (a room name means one room per home).
+pub fn room_names(dataset: &Dataset) -> Vec<String> {
+    let mut rooms: Vec<String> = Vec::new();
+    for k in 0..dataset.images.len() {
+        if let Some(name) = room_name(dataset, dataset::ImageId(k as u32))
+            && !rooms.contains(&name)
+        {
+            rooms.push(name);
+        }
+    }
+    rooms
+}
+
+fn room_name(dataset: &Dataset, image: dataset::ImageId) -> Option<String> {
+    let room = dataset.images[image.index()].room.as_deref()?;
+    Some(format!("{}/{room}", dataset.home_of(image)))
+}
+
+/// The room index (in [`room_names`] order) of every image that has a room.
+pub fn room_indices(dataset: &Dataset) -> Vec<Option<u16>> {
+    let rooms = room_names(dataset);
+    (0..dataset.images.len())
+        .map(|k| {
+            room_name(dataset, dataset::ImageId(k as u32))
+                .and_then(|name| rooms.iter().position(|r| *r == name))
+                .map(|r| r as u16)
+        })
+        .collect()
+}
+
 /// The ground truth of every pair.
 pub fn pair_truth(dataset: &Dataset, pairs: &[PairId]) -> Vec<PairTruth> {
     let homes = home_names(dataset);
+    let rooms = room_indices(dataset);
     let home_index = |id: dataset::ImageId| {
         homes
             .iter()
@@ -421,6 +462,8 @@ pub fn pair_truth(dataset: &Dataset, pairs: &[PairId]) -> Vec<PairTruth> {
                 pair,
                 home_i: home_index(pair.lo()),
                 home_j: home_index(pair.hi()),
+                room_i: rooms[pair.lo().index()],
+                room_j: rooms[pair.hi().index()],
                 pose: RelativePose::from_world(&pi, &pj),
                 baseline_m: pi.distance_m(&pj),
             }
