@@ -70,6 +70,11 @@ pub struct Cache {
 }
 
 impl Cache {
+    /// The cache folder.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
     /// Opens (creating it if needed) the cache in `root` and takes its lock;
     /// fails at once, naming the lock file, if another run holds it.
     pub fn open(root: &Path) -> Result<Self> {

@@ -102,7 +102,7 @@ pub fn run_loaded(
     let mut measures: Vec<Box<dyn PairMeasure>> = Vec::new();
     let mut ransac = None;
     let mut sweep = None;
-    let mut tables: Vec<lut::LutTable> = Vec::new();
+    let mut tables: Vec<(lut::LutTable, String)> = Vec::new();
     for kind in &config.measures {
         match *kind {
             MeasureKind::Features => measures.push(Box::new(FeaturesMeasure)),
@@ -128,8 +128,13 @@ pub fn run_loaded(
             MeasureKind::Lut { bins, posterior } => {
                 let measure =
                     training_stage::lut_measure(config, bins, posterior, &training, &mut log)?;
-                if tables.iter().all(|t| t.n_bins() != bins) {
-                    tables.push(measure.table.clone());
+                if tables.iter().all(|(t, _)| t.n_bins() != bins) {
+                    let file = training_stage::lut_table_file(&measure.table_key);
+                    eprintln!(
+                        "LUT{bins} table (for `eval pose --lut`): {}",
+                        cache_dir.join(&file).display()
+                    );
+                    tables.push((measure.table.clone(), file));
                 }
                 measures.push(Box::new(measure));
             }
@@ -239,7 +244,7 @@ pub fn run_loaded(
         ));
     }
     let heat_map = training_stage::heat_map_pair(dataset, &training_store)
-        .zip(tables.first())
+        .zip(tables.first().map(|(table, _)| table))
         .map(|((k, pair), table)| -> Result<report::write::HeatMap> {
             let matches = scoring::matches_of(&training_store, k)?;
             report::write::HeatMap::of(table, pair, &matches, &features, dataset)
@@ -257,14 +262,16 @@ pub fn run_loaded(
         sweep: sweep.as_ref(),
         training_pairs: sets.training.len() as u64,
         protocol: &sets.protocol,
+        ransac: ransac.as_ref(),
         timings: &timings,
         heat_map: heat_map.as_ref(),
         log: &log,
         realism: &realism,
         lut_tables: &tables
             .iter()
-            .map(|t| report::LutTableSummary {
+            .map(|(t, file)| report::LutTableSummary {
                 n_bins: t.n_bins(),
+                file: file.clone(),
                 occupancy: t.occupancy(),
             })
             .collect::<Vec<_>>(),

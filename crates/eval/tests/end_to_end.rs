@@ -100,6 +100,8 @@ fn ci_config_end_to_end() {
         assert!(first.report_dir.join(file).is_file(), "{file} is written");
     }
     check_realism(&serde_json::from_str(&reference).expect("summary parses"));
+    check_links(&first.report_dir);
+    check_rooms_and_poses(&serde_json::from_str(&reference).expect("summary parses"));
 
     // A second run recomputes nothing and reproduces summary.json byte for byte.
     let second = run_in_pool(2, cache.path(), &reports.path().join("second"));
@@ -344,5 +346,92 @@ fn a_seed_sweep_runs_every_home_set_and_summarises_them() {
         std::fs::read_to_string(out.join("seeds.md"))
             .expect("seeds.md")
             .contains("| seed | ours |")
+    );
+}
+
+/// Every page of the report links only to files that exist, and every
+/// measure has its page of mistakes with pictures.
+fn check_links(report: &Path) {
+    let pages: Vec<PathBuf> = std::fs::read_dir(report)
+        .expect("report folder")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|e| e == "html"))
+        .collect();
+    let why = pages
+        .iter()
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("why_"))
+        })
+        .count();
+    assert!(why >= 10, "a page of mistakes per measure: {pages:?}");
+    let mut links = 0;
+    for page in &pages {
+        let text = std::fs::read_to_string(page).expect("page");
+        for attribute in ["src=\"", "href=\""] {
+            for piece in text.split(attribute).skip(1) {
+                let target = piece.split('"').next().expect("closing quote");
+                if target.starts_with("http") || target.starts_with('#') {
+                    continue;
+                }
+                assert!(
+                    report.join(target).is_file(),
+                    "{} links to a missing {target}",
+                    page.display()
+                );
+                links += 1;
+            }
+        }
+    }
+    let index = std::fs::read_to_string(report.join("index.html")).expect("index");
+    assert!(
+        index.contains("<table>"),
+        "tables.md is rendered as HTML tables"
+    );
+    assert!(!index.contains("<pre>"), "no preformatted Markdown");
+    assert!(links > 50, "{links} links checked");
+}
+
+/// The synthetic homes have rooms: every measure is evaluated on room
+/// recognition too, and every pose measure has its pose table by distance.
+fn check_rooms_and_poses(summary: &serde_json::Value) {
+    let rooms = summary["dataset"]["rooms"]
+        .as_array()
+        .expect("rooms listed");
+    assert!(rooms.len() > 3, "{rooms:?}");
+    for m in summary["measures"].as_array().expect("measures") {
+        let label = m["label"].as_str().expect("label");
+        let room = &m["rooms"];
+        assert!(room["pairs"].as_u64().expect("room pairs") > 0, "{label}");
+        assert!(
+            room["pairs"].as_u64() <= m["metrics"]["positives"].as_u64(),
+            "{label}: room pairs are same-home pairs"
+        );
+        if m["pairs_without_pose"].is_u64() {
+            let bins = m["pose_by_distance"].as_array().expect("pose table");
+            let pairs: u64 = bins
+                .iter()
+                .map(|b| b["pairs"].as_u64().expect("count"))
+                .sum();
+            assert_eq!(
+                Some(pairs),
+                m["metrics"]["positives"].as_u64(),
+                "{label}: every same-home pair is in a bin"
+            );
+        }
+    }
+    let ransac = summary["measures"]
+        .as_array()
+        .expect("measures")
+        .iter()
+        .find(|m| m["label"] == "RANSAC")
+        .expect("RANSAC");
+    assert!(
+        ransac["pose_by_distance"][0]["correct_over_seeds"].is_array(),
+        "a small dataset estimates RANSAC's poses with several seeds"
+    );
+    assert_eq!(
+        summary["dataset"]["protocol"]["pair_fraction"].as_f64(),
+        Some(1.0)
     );
 }

@@ -8,6 +8,7 @@ pub mod html;
 pub mod parquet;
 pub mod pictures;
 pub mod tables;
+pub mod why;
 pub mod write;
 
 use std::collections::BTreeMap;
@@ -44,6 +45,9 @@ pub struct Summary {
 pub struct LutTableSummary {
     /// N.
     pub n_bins: u16,
+    /// The table file, relative to the cache folder (`eval pose --lut
+    /// <cache>/<file>` scores pairs with it).
+    pub file: String,
     /// Its counts.
     pub occupancy: lut::TableOccupancy,
 }

@@ -58,7 +58,7 @@ pub fn write_dataset_pictures(
     let count = config.contact_sheet_images.min(dataset.images.len());
     if let Some(step) = dataset.images.len().checked_div(count) {
         let chosen: Vec<ImageId> = (0..count).map(|k| ImageId((k * step) as u32)).collect();
-        let sheet = contact_sheet(prepared, &chosen)?;
+        let sheet = stacked(prepared, &chosen)?;
         write_png(&out.join("contact_sheet.png"), &sheet)?;
         let names: Vec<String> = chosen
             .iter()
@@ -88,8 +88,9 @@ pub fn write_dataset_pictures(
     Ok(())
 }
 
-/// The chosen panoramas stacked top to bottom with a thin white gap.
-fn contact_sheet(prepared: &PreparedDataset, images: &[ImageId]) -> Result<RgbImage> {
+/// The chosen images stacked top to bottom with a thin white gap (4
+/// pixels), as the measures see them.
+pub(crate) fn stacked(prepared: &PreparedDataset, images: &[ImageId]) -> Result<RgbImage> {
     let (width, height) = prepared.dataset.camera.size();
     let gap = 4;
     let mut sheet = RgbImage::from_pixel(

@@ -351,7 +351,15 @@ fn occupancy_table(out: &mut String, tables: &[super::LutTableSummary]) {
             100.0 * o.smoothing_share
         );
     }
-    let _ = writeln!(out);
+    let files: Vec<String> = tables
+        .iter()
+        .map(|t| format!("LUT{} `{}`", t.n_bins, t.file))
+        .collect();
+    let _ = writeln!(
+        out,
+        "\nThe table files, in the cache folder (`eval pose --lut <cache>/<file>` scores pairs with them): {}.\n",
+        files.join(", ")
+    );
 }
 
 /// Bins of a reliability diagram that the calibration read-out counts.

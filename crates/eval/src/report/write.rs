@@ -36,7 +36,7 @@ pub struct EvaluatedMeasure {
     /// both have a room, with room indices in place of home indices (and
     /// no pose correctness: pose success is the home tables'); `None`
     /// without room labels.
-    pub room_pairs: Option<Vec<ScoredPair>>,
+    pub room_pairs: Option<RoomPairs>,
     /// Per pair, the chapter's similarity and the estimated θ (pairwise
     /// measures only), for `pairs.parquet`.
     pub columns: Option<(Vec<f64>, Vec<Option<f64>>)>,
@@ -331,24 +331,37 @@ impl EvaluatedMeasure {
     }
 }
 
-/// The room-recognition pairs (see [`EvaluatedMeasure::room_pairs`]) of
-/// scored pairs, each with its two rooms when its images are of one home;
-/// `None` when no pair of one home has rooms on both images.
+/// The pairs of room recognition (see [`EvaluatedMeasure::room_pairs`]).
+#[derive(Clone, Debug)]
+pub struct RoomPairs {
+    /// The pairs, with room indices in place of home indices.
+    pub pairs: Vec<ScoredPair>,
+    /// The index of each among the measure's pairs.
+    pub of_pair: Vec<usize>,
+}
+
+/// The room-recognition pairs of scored pairs, each given with its two
+/// rooms when its images are of one home; `None` when no pair of one home
+/// has rooms on both images.
 fn room_pairs<'a>(
     pairs: impl Iterator<Item = (&'a ScoredPair, Option<(Option<u16>, Option<u16>)>)>,
-) -> Option<Vec<ScoredPair>> {
-    let within: Vec<ScoredPair> = pairs
-        .filter_map(|(pair, rooms)| match rooms {
-            Some((Some(i), Some(j))) => Some(ScoredPair {
+) -> Option<RoomPairs> {
+    let mut within = RoomPairs {
+        pairs: Vec::new(),
+        of_pair: Vec::new(),
+    };
+    for (k, (pair, rooms)) in pairs.enumerate() {
+        if let Some((Some(i), Some(j))) = rooms {
+            within.pairs.push(ScoredPair {
                 home_i: HomeId(i),
                 home_j: HomeId(j),
                 pose_correct: None,
                 ..*pair
-            }),
-            _ => None,
-        })
-        .collect();
-    (!within.is_empty()).then_some(within)
+            });
+            within.of_pair.push(k);
+        }
+    }
+    (!within.pairs.is_empty()).then_some(within)
 }
 
 /// The log-likelihood grid of one training pair for the heat map.
@@ -436,6 +449,9 @@ pub struct ReportInputs<'a> {
     pub training_pairs: u64,
     /// The pair fraction and FAB-MAP's k as applied.
     pub protocol: &'a crate::stages::matching_stage::Protocol,
+    /// The RANSAC measure, if it ran (its inliers are drawn on the pages
+    /// of mistakes).
+    pub ransac: Option<&'a crate::stages::scoring::RansacMeasure>,
     /// Time per pair of matching and of each measure.
     pub timings: &'a [PerPairTiming],
     /// The LUT heat map, if a LUT measure ran.
@@ -534,10 +550,14 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             caption: format!("{title} (red: between homes)"),
         });
         let room_metrics = match &m.room_pairs {
-            Some(pairs) => {
-                let evaluation =
-                    metrics::evaluate(pairs, rooms.len(), Poses::NotEstimated, &config.evaluation)
-                        .map_err(|e| anyhow!("evaluating {} on rooms: {e}", m.label))?;
+            Some(room_pairs) => {
+                let evaluation = metrics::evaluate(
+                    &room_pairs.pairs,
+                    rooms.len(),
+                    Poses::NotEstimated,
+                    &config.evaluation,
+                )
+                .map_err(|e| anyhow!("evaluating {} on rooms: {e}", m.label))?;
                 if let Some(roc) = &evaluation.home_roc {
                     room_curves.push(Curve {
                         label: m.label.clone(),
@@ -695,16 +715,25 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
         inputs.truth,
         inputs.evaluated,
     )?;
+    let pages = super::why::write_pages(&super::why::WhyInputs {
+        out_dir: out,
+        prepared: inputs.prepared,
+        features: inputs.features,
+        matching: &config.matching,
+        ransac: inputs.ransac,
+        evaluated: inputs.evaluated,
+        homes: inputs.homes,
+    })?;
     let title = format!("{}: image similarity for view-based mapping", config.name);
     dataset::write_atomic(
         &out.join("index.html"),
-        html::page(&title, &tables, &page).as_bytes(),
+        html::page(&title, &tables, &page, &pages).as_bytes(),
     )?;
     Ok(summary)
 }
 
 /// A file-name-safe form of a label.
-fn slug(label: &str) -> String {
+pub(crate) fn slug(label: &str) -> String {
     label
         .chars()
         .map(|c| {

@@ -79,6 +79,12 @@ pub fn lut_measure(
     LutMeasure::new(table, table_key, similarity, data.features)
 }
 
+/// Where the LUT table of a key lives, relative to the cache folder (what
+/// `eval pose --lut` reads).
+pub fn lut_table_file(key: &CacheKey) -> String {
+    format!("lut/{key}/table.lut")
+}
+
 /// Trains (or loads) the LUT of `config` on every ordered training pair;
 /// the table and a key over its content.
 fn train_lut(
@@ -96,7 +102,8 @@ fn train_lut(
     let started = log.start();
     let stage = format!("LUT{} training", config.n_bins);
     let key = CacheKey::new("lut", TRAINING_VERSION, config, &[store_key]);
-    let path = cache.entry_dir("lut", &key)?.join("table.lut");
+    cache.entry_dir("lut", &key)?;
+    let path = cache.root().join(lut_table_file(&key));
     let training_hash = lut::TrainingSetHash(store_key.digest());
     let loaded = match std::fs::read(&path) {
         Ok(bytes) => match lut::LutTable::from_bytes(&bytes)
