@@ -157,8 +157,8 @@ fn draw_curves<'a, DB: DrawingBackend + 'a>(
     y_max: f64,
     markers: bool,
 ) -> Result<()> {
-    for (k, curve) in curves.iter().enumerate() {
-        let colour = series_colour(k);
+    for curve in curves {
+        let colour = series_colour(curve.series);
         let points = clip_polyline(&curve.points, x_max, y_max);
         chart
             .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))
@@ -180,7 +180,14 @@ pub struct Curve {
     pub label: String,
     /// The points, in drawing order.
     pub points: Vec<(f64, f64)>,
+    /// Its colour, as a [`series_colour`] index: a measure's index in the
+    /// configuration, so that it has one colour in every figure.
+    pub series: usize,
 }
+
+/// The colour index of a reference line (the diagonal of a calibrated
+/// measure): after every measure of the default list.
+pub const REFERENCE_SERIES: usize = 11;
 
 /// ROC curves (Fig. 4.5, 4.6): false-alarm rate on x, recall on y, clipped
 /// to `[0, x_max] × [0, y_max]`.
@@ -524,6 +531,7 @@ mod tests {
         let curves = vec![Curve {
             label: "RANSAC".into(),
             points: vec![(0.0, 0.0), (1.0, 1.0)],
+            series: 1,
         }];
         let figure = RocFigure {
             title: "ROC",

@@ -480,13 +480,14 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
     let rooms = crate::stages::scoring::room_names(dataset);
     let mut page = Vec::new();
     let positions = placed_positions(dataset);
-    for m in inputs.evaluated {
+    for (series, m) in inputs.evaluated.iter().enumerate() {
         let evaluation =
             metrics::evaluate(&m.pairs, inputs.homes.len(), m.poses, &config.evaluation)
                 .map_err(|e| anyhow!("evaluating {}: {e}", m.label))?;
         if let Some(roc) = &evaluation.home_roc {
             home_curves.push(Curve {
                 label: m.label.clone(),
+                series,
                 points: thinned(&roc.curve_points(), 1.0, 1.0),
             });
             let (fa_max, recall_max) = (
@@ -495,6 +496,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             );
             zoom_curves.push(Curve {
                 label: m.label.clone(),
+                series,
                 points: thinned(&roc.zoomed(fa_max, recall_max), fa_max, recall_max),
             });
         }
@@ -502,6 +504,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             let (fa_max, recall_max) = (config.evaluation.zoom_false_alarm_rate_max * 10.0, 0.2);
             pose_curves.push(Curve {
                 label: m.label.clone(),
+                series,
                 points: thinned(&roc.zoomed(fa_max, recall_max), fa_max, recall_max),
             });
         }
@@ -560,6 +563,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
                 .map_err(|e| anyhow!("evaluating {} on rooms: {e}", m.label))?;
                 if let Some(roc) = &evaluation.home_roc {
                     room_curves.push(Curve {
+                        series,
                         label: m.label.clone(),
                         points: thinned(&roc.curve_points(), 1.0, 1.0),
                     });
@@ -906,10 +910,12 @@ fn write_realism_figure(
             continue;
         }
         curves.push(figures::Curve {
+            series: curves.len(),
             label: format!("matches{}", group(same)),
             points: bins.iter().map(|b| (centre(b), b.mean_matches)).collect(),
         });
         curves.push(figures::Curve {
+            series: curves.len(),
             label: format!("RANSAC inliers{}", group(same)),
             points: bins.iter().map(|b| (centre(b), b.mean_inliers)).collect(),
         });
@@ -921,6 +927,7 @@ fn write_realism_figure(
         * 1.05;
     if let Some(u) = &realism.unrelated {
         curves.push(figures::Curve {
+            series: figures::REFERENCE_SERIES,
             label: "median matches, unrelated pairs".into(),
             points: vec![
                 (0.0, u.matches.median as f64),
@@ -967,8 +974,9 @@ fn write_reliability_figure(
     let mut curves = vec![Curve {
         label: "calibrated".into(),
         points: vec![(0.0, 0.0), (1.0, 1.0)],
+        series: figures::REFERENCE_SERIES,
     }];
-    curves.extend(evaluated.iter().filter_map(|m| {
+    curves.extend(evaluated.iter().enumerate().filter_map(|(series, m)| {
         let bins = &m.calibration.as_ref()?.same_place.bins;
         let points = bins
             .iter()
@@ -978,6 +986,7 @@ fn write_reliability_figure(
         Some(Curve {
             label: m.label.clone(),
             points,
+            series,
         })
     }));
     if curves.len() == 1 {
