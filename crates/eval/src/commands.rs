@@ -339,8 +339,8 @@ pub fn import(command: &ImportCommand) -> Result<()> {
         rooms.len()
     );
     eprintln!(
-        "run the experiment on it with a configuration holding\n\n[dataset]\nsource = \"folder\"\npath = \"{}\"\n",
-        out.display()
+        "run the experiment on it with a configuration holding\n\n[dataset]\nsource = \"folder\"\npath = \"{}\"   # or relative to the configuration's folder\n",
+        out.canonicalize().unwrap_or_else(|_| out.clone()).display()
     );
     Ok(())
 }

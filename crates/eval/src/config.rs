@@ -621,6 +621,25 @@ mod tests {
                 }
             }
         }
+        // Configurations of real datasets, which a clone does not have:
+        // valid but for the missing folder, which the error names.
+        let real = dir.join("real");
+        let mut real_configs = 0;
+        for entry in std::fs::read_dir(&real).expect("configs/real/") {
+            let path = entry.expect("entry").path();
+            let text = std::fs::read_to_string(&path).expect("readable");
+            let table: toml::Table = toml::from_str(&text).expect("TOML");
+            let folder = table["dataset"]["path"].as_str().expect("a folder dataset");
+            match load(&path) {
+                Ok(loaded) => names.push(loaded.config.name),
+                Err(error) => {
+                    let message = format!("{error:#}");
+                    assert!(message.contains(folder), "{}: {message}", path.display());
+                }
+            }
+            real_configs += 1;
+        }
+        assert!(real_configs >= 1);
         names.sort();
         assert!(names.contains(&"homes".to_string()), "{names:?}");
         assert!(names.contains(&"homes-seeds".to_string()), "{names:?}");
