@@ -30,10 +30,17 @@
 //! role = "evaluation"   # or "training"
 //! ```
 //!
+//! Other cameras (`model = "pinhole"`, `model = "ocamcalib"`) and reading a
+//! full-sphere panorama as a band (`[camera.panorama]`) are described in
+//! README.md, "Camera models".
+//!
 //! Image ids are the rows of the table, from 0, in the table's order; within
 //! a run the timestamps must not decrease (the FAB-MAP protocol is
-//! sequential). Loading validates everything and names the file, the line
-//! and the field of the first problem it finds.
+//! sequential), and a file appears at most once per run (it may appear in
+//! two runs). Paths stay inside the folder. Columns the format does not
+//! know are listed in [`Dataset::ignored_columns`]. Loading validates
+//! everything and names the file, the line and the field of the first
+//! problem it finds.
 
 use std::collections::HashMap;
 use std::fs;
@@ -412,9 +419,9 @@ impl Dataset {
     /// Loads and validates the dataset in `root`.
     ///
     /// Checks the description, every table row (finite values, known runs,
-    /// matching homes, unique image names, non-decreasing time within a
-    /// run), that every listed run has images, and that every image file
-    /// exists. Image sizes are checked when an image is read
+    /// matching homes, a file at most once per run, paths inside the
+    /// folder, non-decreasing time within a run), that every listed run has
+    /// images, and that every image file exists. Image sizes are checked when an image is read
     /// ([`Dataset::read_image`]).
     pub fn load(root: &Path) -> Result<Self, DatasetError> {
         let toml_path = root.join(DATASET_TOML);

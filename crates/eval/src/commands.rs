@@ -225,7 +225,7 @@ pub struct PosesArgs {
     /// The pose table (CSV; image paths relative to its folder).
     #[arg(long)]
     pub table: PathBuf,
-    /// A TOML file with the [camera] table (as in dataset.toml).
+    /// A TOML file with the `[camera]` table (as in dataset.toml).
     #[arg(long)]
     pub camera: PathBuf,
     /// The dataset folder to write (default: the table's folder, so the images stay where they are).
