@@ -80,17 +80,24 @@ pub fn markdown(summary: &Summary, timings: &[PerPairTiming], same_place_radius_
         );
     }
     let ordering = &summary.ordering;
-    let _ = writeln!(
-        out,
-        "\nOrdering by onset, best first: ours {}; the chapter's {}. {}\n",
-        ordering.ours.join(" > "),
-        ordering.chapter.join(" > "),
-        if ordering.same {
-            "They agree."
-        } else {
-            "They differ: on this dataset the chapter's ordering does not carry over (README.md, \"Results\", discusses why)."
-        }
-    );
+    if homes.len() < 2 {
+        let _ = writeln!(
+            out,
+            "\nNo ordering by onset: with one home every link is correct.\n"
+        );
+    } else {
+        let _ = writeln!(
+            out,
+            "\nOrdering by onset, best first: ours {}; the chapter's {}. {}\n",
+            ordering.ours.join(" > "),
+            ordering.chapter.join(" > "),
+            if ordering.same {
+                "They agree."
+            } else {
+                "They differ: on this dataset the chapter's ordering does not carry over (README.md, \"Results\", discusses why)."
+            }
+        );
+    }
 
     room_table(&mut out, &all, summary.dataset.rooms.len());
 
