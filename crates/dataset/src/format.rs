@@ -464,7 +464,13 @@ impl Dataset {
                 message: "at least one run is required".into(),
             });
         }
-        let table_path = root.join(&description.image_table);
+        let table_path = inside_folder(root, &description.image_table).map_err(|message| {
+            DatasetError::Description {
+                path: toml_path.clone(),
+                field: "image_table".into(),
+                message,
+            }
+        })?;
         let (images, ignored_columns) =
             read_table(&table_path, root, &description.runs, &run_index)?;
         for (k, run) in description.runs.iter().enumerate() {

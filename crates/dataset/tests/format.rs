@@ -204,6 +204,21 @@ fn paths_outside_the_folder_are_refused_without_reading_them() {
     let (line, _, message) = table_error(Dataset::load(dir.path()));
     assert_eq!(line, 3);
     assert!(message.contains("symbolic link"), "{message}");
+    // The image table itself must be inside too.
+    let toml = GOOD_TOML.replace(
+        "name = \"tiny\"",
+        "name = \"tiny\"\nimage_table = \"/etc/passwd\"",
+    );
+    match load_with(&toml, GOOD_TABLE) {
+        Err(DatasetError::Description { field, message, .. }) => {
+            assert_eq!(field, "image_table");
+            assert!(
+                message.contains("inside the dataset folder") && !message.contains("root:"),
+                "{message}"
+            );
+        }
+        other => panic!("expected a description error, got {other:?}"),
+    }
 }
 
 #[test]

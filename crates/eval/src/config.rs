@@ -462,13 +462,14 @@ pub fn load(path: &Path) -> Result<LoadedConfig> {
 fn validate(loaded: &LoadedConfig) -> Result<()> {
     let config = &loaded.config;
     if config.name.is_empty()
+        || config.name.chars().all(|c| c == '.')
         || !config
             .name
             .chars()
             .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
     {
         bail!(
-            "name: {:?} must be non-empty and use only letters, digits, '-', '_' or '.'",
+            "name: {:?} must be non-empty, use only letters, digits, '-', '_' or '.', and not be only dots (it names the report folder)",
             config.name
         );
     }
@@ -752,6 +753,16 @@ mod tests {
         let error = load_text("name = \"bad name\"\n[dataset]\nsource = \"synthetic\"\n")
             .expect_err("refused");
         assert!(format!("{error:#}").contains("name"), "{error:#}");
+    }
+
+    #[test]
+    fn a_report_name_cannot_leave_the_reports_folder() {
+        let with_name = |name: &str| MINIMAL.replace("name = \"t\"", &format!("name = {name:?}"));
+        for name in [".", "..", "...", "a/b", ""] {
+            let error = load_text(&with_name(name)).expect_err("refused");
+            assert!(format!("{error:#}").contains("name:"), "{name}: {error:#}");
+        }
+        assert!(load_text(&with_name("run.2")).is_ok());
     }
 
     #[test]
