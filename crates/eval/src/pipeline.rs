@@ -90,7 +90,17 @@ pub fn run_loaded(
         &cache,
         &mut log,
     )?;
-    let training_key = store_key(&features, &config.matching, &sets.training);
+    // What the training stages learn from: the training pairs' matches and
+    // the ground truth of their images, so that an edited pose retrains.
+    let training_key = CacheKey::new(
+        "training-set",
+        1,
+        &(),
+        &[
+            &store_key(&features, &config.matching, &sets.training),
+            &ground_truth_key(dataset, &sets.training),
+        ],
+    );
     let training = training_stage::TrainingData {
         dataset,
         store: &training_store,
@@ -302,6 +312,29 @@ fn store_key(
     CacheKey::of_bytes(
         &correspondences::StoreKey::new(features.key.digest(), *config, pairs).digest(),
     )
+}
+
+/// A key over the ground truth of the images of `pairs`: each one's camera
+/// pose, home and room.
+fn ground_truth_key(dataset: &Dataset, pairs: &[dataset::PairId]) -> CacheKey {
+    let mut images: Vec<dataset::ImageId> = pairs.iter().flat_map(|p| [p.lo(), p.hi()]).collect();
+    images.sort_unstable();
+    images.dedup();
+    let truth: Vec<(u32, f64, f64, f64, &str, Option<&str>)> = images
+        .iter()
+        .map(|&id| {
+            let pose = dataset.camera_pose(id);
+            (
+                id.0,
+                pose.x_m,
+                pose.y_m,
+                pose.psi_rad,
+                dataset.home_of(id),
+                dataset.images[id.index()].room.as_deref(),
+            )
+        })
+        .collect();
+    CacheKey::new("ground-truth", 1, &truth, &[])
 }
 
 /// Prints images and features per run.

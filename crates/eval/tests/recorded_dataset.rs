@@ -124,4 +124,31 @@ fn an_imported_one_home_recording_gets_a_report_that_fits_it() {
         !tables.contains("synthetic ones"),
         "a recording is not called synthetic"
     );
+
+    // An edited ground-truth pose of a training image retrains what learned
+    // from it (the cache key covers the ground truth), and nothing else.
+    let table = std::fs::read_to_string(recording.join("images.csv")).expect("table");
+    let mut lines: Vec<String> = table.lines().map(str::to_string).collect();
+    let row = lines
+        .iter()
+        .position(|l| l.contains(",run1-training,"))
+        .expect("a training row");
+    let mut fields: Vec<String> = lines[row].split(',').map(str::to_string).collect();
+    let psi: f64 = fields[7].parse().expect("psi");
+    fields[7] = (psi + 0.3).to_string();
+    lines[row] = fields.join(",");
+    std::fs::write(recording.join("images.csv"), lines.join("\n") + "\n").expect("edited");
+    let again = run(&config, &cache, &tmp.path().join("reports"));
+    let provenance = |name: &str| {
+        again
+            .stages
+            .iter()
+            .find(|(stage, _)| stage == name)
+            .map(|(_, p)| *p)
+            .unwrap_or_else(|| panic!("no stage {name}: {:?}", again.stages))
+    };
+    use eval::stages::Provenance;
+    assert_eq!(provenance("LUT128 training"), Provenance::Computed);
+    assert_eq!(provenance("features"), Provenance::FromCache);
+    assert_eq!(provenance("matching (training)"), Provenance::FromCache);
 }
