@@ -320,18 +320,23 @@ fn ground_truth_key(dataset: &Dataset, pairs: &[dataset::PairId]) -> CacheKey {
     let mut images: Vec<dataset::ImageId> = pairs.iter().flat_map(|p| [p.lo(), p.hi()]).collect();
     images.sort_unstable();
     images.dedup();
-    let truth: Vec<(u32, f64, f64, f64, &str, Option<&str>)> = images
+    #[derive(serde::Serialize)]
+    struct Truth<'a> {
+        image: u32,
+        pose: (f64, f64, f64),
+        home: &'a str,
+        room: Option<&'a str>,
+    }
+    let truth: Vec<Truth<'_>> = images
         .iter()
         .map(|&id| {
             let pose = dataset.camera_pose(id);
-            (
-                id.0,
-                pose.x_m,
-                pose.y_m,
-                pose.psi_rad,
-                dataset.home_of(id),
-                dataset.images[id.index()].room.as_deref(),
-            )
+            Truth {
+                image: id.0,
+                pose: (pose.x_m, pose.y_m, pose.psi_rad),
+                home: dataset.home_of(id),
+                room: dataset.images[id.index()].room.as_deref(),
+            }
         })
         .collect();
     CacheKey::new("ground-truth", 1, &truth, &[])
