@@ -116,6 +116,15 @@ impl Import {
     }
 }
 
+/// The note of an import without training runs, whose evaluation runs
+/// also train (`what`: what `--training` names).
+fn shared_training_note(what: &str) -> String {
+    format!(
+        "no --training {what}: every run's images also form a training run, so the LUT, the RANSAC \
+         threshold and the FAB-MAP vocabulary learn from the images they are evaluated on"
+    )
+}
+
 /// Which ZInD room a panorama belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ZindRooms {
@@ -441,9 +450,7 @@ pub fn zind(tours: &[PathBuf], options: &ZindOptions) -> Result<Import, ImportEr
         }
     }
     if options.training_tours.is_empty() {
-        notes.push(
-            "no --training tour: every home's images also form its training run, so the LUT, the RANSAC threshold and the FAB-MAP vocabulary learn from the images they are evaluated on".into(),
-        );
+        notes.push(shared_training_note("tour"));
     }
     let (width, height, first) = size.ok_or_else(|| ImportError::Options("no panoramas".into()))?;
     if width != 2 * height {
@@ -726,9 +733,7 @@ pub fn pose_table(table: &Path, options: &PoseTableOptions) -> Result<Import, Im
     }
     let mut notes = Vec::new();
     if options.training_runs.is_empty() {
-        notes.push(
-            "no --training run: every run's images also form a training run, so the LUT, the RANSAC threshold and the FAB-MAP vocabulary learn from the images they are evaluated on".into(),
-        );
+        notes.push(shared_training_note("run"));
     }
     Ok(Import {
         description: DatasetDescription {

@@ -152,16 +152,19 @@ pub fn run_loaded(
         }
     }
 
-    let mut scores: Vec<MeasureScores> = Vec::new();
-    for measure in &measures {
-        scores.push(scoring::score_all(
-            measure.as_ref(),
+    let score = |measure: &dyn PairMeasure, log: &mut StageLog| {
+        scoring::score_all(
+            measure,
             &evaluation_store,
             &evaluation_key,
             &features,
             &cache,
-            &mut log,
-        )?);
+            log,
+        )
+    };
+    let mut scores: Vec<MeasureScores> = Vec::new();
+    for measure in &measures {
+        scores.push(score(measure.as_ref(), &mut log)?);
     }
     // RANSAC's pose again under more seeds, for the pose table's spread.
     let mut ransac_reseeded = Vec::new();
@@ -173,14 +176,7 @@ pub fn run_loaded(
                 seed: measure.seed.wrapping_add(k),
                 ..measure.clone()
             };
-            ransac_reseeded.push(scoring::score_all(
-                &reseeded,
-                &evaluation_store,
-                &evaluation_key,
-                &features,
-                &cache,
-                &mut log,
-            )?);
+            ransac_reseeded.push(score(&reseeded, &mut log)?);
         }
     }
     let fabmap = if config.measures.contains(&MeasureKind::Fabmap) {
