@@ -552,6 +552,21 @@ impl Dataset {
             line,
             message,
         };
+        // The header's size first: a wrong (or huge) image is refused
+        // before it is decoded.
+        let (width, height) = self.file_camera.size();
+        let reader = image::ImageReader::open(&path)
+            .and_then(|r| r.with_guessed_format())
+            .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+        let (found_width, found_height) = reader
+            .into_dimensions()
+            .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+        if (found_width, found_height) != (width, height) {
+            return Err(bad(format!(
+                "{}: image is {found_width}x{found_height}, the camera model says {width}x{height}",
+                path.display()
+            )));
+        }
         let decoded = image::open(&path).map_err(|e| bad(format!("{}: {e}", path.display())))?;
         let grey = match decoded {
             image::DynamicImage::ImageLuma8(g) => g,
@@ -566,10 +581,9 @@ impl Dataset {
                 )));
             }
         };
-        let (width, height) = self.file_camera.size();
         if grey.dimensions() != (width, height) {
             return Err(bad(format!(
-                "{}: image is {}x{}, the camera model says {width}x{height}",
+                "{}: image is {}x{} once decoded, its header said {width}x{height}",
                 path.display(),
                 grey.width(),
                 grey.height()

@@ -499,3 +499,47 @@ fn concurrent_atomic_writes_of_one_path_all_succeed_and_leave_no_temporary() {
         .collect();
     assert_eq!(names.len(), 1, "{names:?}");
 }
+
+/// A PNG whose header says `width × height`, with an empty image data chunk.
+fn png_header_only(width: u32, height: u32) -> Vec<u8> {
+    let mut ihdr = b"IHDR".to_vec();
+    ihdr.extend_from_slice(&width.to_be_bytes());
+    ihdr.extend_from_slice(&height.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 0, 0, 0, 0]); // 8-bit grey, no interlace
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    png.extend_from_slice(&13u32.to_be_bytes());
+    png.extend_from_slice(&ihdr);
+    png.extend_from_slice(&crc32fast::hash(&ihdr).to_be_bytes());
+    for chunk in [b"IDAT", b"IEND"] {
+        png.extend_from_slice(&0u32.to_be_bytes());
+        png.extend_from_slice(chunk);
+        png.extend_from_slice(&crc32fast::hash(chunk).to_be_bytes());
+    }
+    png
+}
+
+#[test]
+fn a_huge_image_is_refused_from_its_header_before_decoding() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    write_folder(
+        dir.path(),
+        GOOD_TOML,
+        GOOD_TABLE,
+        &["img/0.png", "img/1.png", "img/2.png"],
+    );
+    fs::write(
+        dir.path().join("img/1.png"),
+        png_header_only(20_000, 20_000),
+    )
+    .expect("png");
+    let ds = Dataset::load(dir.path()).expect("loads");
+    match ds.read_image(ImageId(1)) {
+        Err(DatasetError::Image { message, .. }) => {
+            assert!(
+                message.contains("20000x20000") && message.contains("8x4"),
+                "{message}"
+            )
+        }
+        other => panic!("expected a size error, got {other:?}"),
+    }
+}
