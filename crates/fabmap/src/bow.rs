@@ -130,7 +130,17 @@ impl BowSet {
                 line: 1,
                 found: header.to_owned(),
             })?;
-        let mut images = Vec::with_capacity(expected_images);
+        if vocabulary_size > MAX_VOCABULARY {
+            return Err(FabmapError::HeaderTooLarge {
+                line: 1,
+                field: "V",
+                found: vocabulary_size,
+                max: MAX_VOCABULARY,
+            });
+        }
+        // Never more images than the text has lines (a header's count is
+        // checked against the lines below, not trusted for allocation).
+        let mut images = Vec::with_capacity(expected_images.min(text.lines().count()));
         for (k, line_text) in lines.enumerate() {
             let line = k + 2;
             if k >= expected_images {
@@ -194,6 +204,10 @@ impl BowSet {
     }
 }
 
+/// The largest vocabulary a bag-of-words file may declare (word ids are
+/// u32; openFABMAP's vocabularies hold thousands of words).
+pub const MAX_VOCABULARY: usize = 1 << 24;
+
 /// `# V=<V> images=<n>` -> (V, n).
 fn parse_header(line: &str) -> Option<(usize, usize)> {
     let rest = line.strip_prefix('#')?;
@@ -221,8 +235,7 @@ fn parse_image_line(
                 vocabulary_size,
             });
         }
-        let word =
-            WordId(u32::try_from(word).expect("word < V, and V fits in memory as u32 words"));
+        let word = WordId(u32::try_from(word).expect("word < V <= MAX_VOCABULARY < 2^32"));
         if let Some(&previous) = words.last() {
             if word == previous {
                 return Err(FabmapError::DuplicateWord { line, word: word.0 });
@@ -243,6 +256,34 @@ fn parse_image_line(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn oversized_headers_are_refused_before_allocating() {
+        // A count of images beyond the file's lines is a count mismatch,
+        // not a terabyte allocation.
+        for header in [
+            "# V=300 images=18446744073709551615",
+            "# V=5 images=1000000000000",
+        ] {
+            assert!(matches!(
+                BowSet::parse(&format!("{header}\n0\n")),
+                Err(FabmapError::ImageCountMismatch { .. })
+            ));
+        }
+        // A vocabulary beyond u32 words (whose word 2^32 panicked) or beyond
+        // what the file format accepts.
+        for header in ["# V=99999999999 images=1", "# V=2000000000 images=1"] {
+            assert!(matches!(
+                BowSet::parse(&format!("{header}\n4294967296\n")),
+                Err(FabmapError::HeaderTooLarge { field: "V", .. })
+            ));
+        }
+        let big = BowSet::parse("# V=30000 images=1\n0 29999\n").expect("parses");
+        assert!(matches!(
+            crate::train_chow_liu(&big, 0.0),
+            Err(FabmapError::TreeTooLarge { found: 30000, .. })
+        ));
+    }
 
     #[test]
     fn parses_and_writes_back() {

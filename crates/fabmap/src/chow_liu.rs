@@ -270,6 +270,10 @@ fn pair_score(n_a: u32, n_b: u32, n_ab: u32, images: u32, p_a: f64, p_b: f64) ->
     score
 }
 
+/// The largest vocabulary a tree is built over: every word pair is scored
+/// and up to all of them kept (12 bytes each), 2.4 GB at 20 000 words.
+pub const MAX_TREE_VOCABULARY: usize = 20_000;
+
 /// Builds the tree from training bags of words exactly as openFABMAP does
 /// (module docs). `lower_info_bound` (nats) drops weaker pairs; openFABMAP's
 /// default is 0.0005. Errors: no training image, V < 2, or the kept pairs
@@ -281,6 +285,13 @@ pub fn train_chow_liu(
     let v = training.vocabulary_size();
     if v < 2 {
         return Err(FabmapError::TooFewWords { found: v });
+    }
+    if v > MAX_TREE_VOCABULARY {
+        return Err(FabmapError::TreeTooLarge {
+            found: v,
+            pairs: (v as u64) * (v as u64 - 1) / 2,
+            max: MAX_TREE_VOCABULARY,
+        });
     }
     let images = training.images();
     if images.is_empty() {

@@ -98,6 +98,32 @@ pub enum FabmapError {
     /// Training needs at least one image.
     #[error("no training images: expected at least 1")]
     NoTrainingImages,
+    /// The header's vocabulary or image count is beyond what the file or a
+    /// FAB-MAP can hold.
+    #[error("line {line}: {field}={found} is too large: at most {max}")]
+    HeaderTooLarge {
+        /// 1-based line number (the header's).
+        line: usize,
+        /// `V` or `images`.
+        field: &'static str,
+        /// The value given.
+        found: usize,
+        /// The largest accepted.
+        max: usize,
+    },
+    /// A Chow-Liu tree over this many words would not fit in memory: it
+    /// scores every pair of words.
+    #[error(
+        "a Chow-Liu tree over {found} words scores {pairs} word pairs; at most {max} words are supported"
+    )]
+    TreeTooLarge {
+        /// The vocabulary size.
+        found: usize,
+        /// Word pairs it would score.
+        pairs: u64,
+        /// The largest vocabulary accepted.
+        max: usize,
+    },
     /// A Chow-Liu tree needs at least two words.
     #[error("vocabulary of {found} words: a Chow-Liu tree needs at least 2")]
     TooFewWords {

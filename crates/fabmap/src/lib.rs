@@ -43,8 +43,8 @@ pub mod format;
 pub mod inference;
 pub mod vocabulary;
 
-pub use bow::{BagOfWords, BowSet, WordId};
-pub use chow_liu::{ChowLiuTree, train_chow_liu};
+pub use bow::{BagOfWords, BowSet, MAX_VOCABULARY, WordId};
+pub use chow_liu::{ChowLiuTree, MAX_TREE_VOCABULARY, train_chow_liu};
 pub use config::FabmapConfig;
 pub use error::FabmapError;
 pub use format::{MatrixStyle, format_g, matrix_text};

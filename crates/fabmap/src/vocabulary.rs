@@ -85,11 +85,11 @@ impl VocabularyConfig {
                 max_iterations,
                 tolerance,
             } => {
-                if k == 0 || u32::try_from(k).is_err() {
+                if k == 0 || k > crate::chow_liu::MAX_TREE_VOCABULARY {
                     return Err(FabmapError::InvalidConfig {
                         field: "vocabulary.k",
                         value: k.to_string(),
-                        expected: "1 <= k < 2^32",
+                        expected: "1 <= k <= 20000 (the Chow-Liu tree scores every word pair)",
                     });
                 }
                 if max_iterations == 0 {
