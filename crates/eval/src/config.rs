@@ -753,6 +753,25 @@ mod tests {
         let error = load_text("name = \"bad name\"\n[dataset]\nsource = \"synthetic\"\n")
             .expect_err("refused");
         assert!(format!("{error:#}").contains("name"), "{error:#}");
+        // Sizes that would abort on an allocation or never finish.
+        for (section, key) in [
+            (
+                "[evaluation]\nbootstrap_replicates = 4294967295",
+                "bootstrap_replicates",
+            ),
+            (
+                "[ransac.estimator]\nmax_trials = 9223372036854775807",
+                "max_trials",
+            ),
+            ("[ransac]\npose_seeds = 1000", "pose_seeds"),
+            (
+                "[fabmap.vocabulary]\nmethod = \"kmeans\"\nk = 2000000",
+                "vocabulary.k",
+            ),
+        ] {
+            let error = load_text(&format!("{MINIMAL}{section}\n")).expect_err("refused");
+            assert!(format!("{error:#}").contains(key), "{key}: {error:#}");
+        }
     }
 
     #[test]

@@ -4,6 +4,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::{LinkIntensity, MetricsError, scaled_k};
 
+/// The most bootstrap replicates a run may ask for (each holds one onset
+/// per measure; 100 000 already fixes a 95 % interval's ends to a pair).
+pub const MAX_BOOTSTRAP_REPLICATES: u32 = 100_000;
+
 /// How K, the number of top-ranked pairs of the confusion matrix and the
 /// connectivity graph, is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -166,11 +170,11 @@ impl MetricsConfig {
                 }
             }
         }
-        if self.bootstrap_replicates == 0 {
+        if self.bootstrap_replicates == 0 || self.bootstrap_replicates > MAX_BOOTSTRAP_REPLICATES {
             return Err(invalid(
                 "bootstrap_replicates",
                 self.bootstrap_replicates,
-                "at least 1",
+                "from 1 to 100 000",
             ));
         }
         if !(self.confidence > 0.0 && self.confidence < 1.0) {

@@ -51,6 +51,10 @@ impl Default for RansacConfig {
     }
 }
 
+/// The most RANSAC trials a pair may be given: a million trials cost about
+/// a second per pair, already more than any inlier ratio above 2 % needs.
+pub const MAX_TRIALS_LIMIT: usize = 1_000_000;
+
 impl RansacConfig {
     /// Checks every field's range; the error names the field.
     pub fn validate(&self) -> Result<(), PoseError> {
@@ -75,8 +79,12 @@ impl RansacConfig {
                 "a probability in (0, 1)",
             );
         }
-        if self.max_trials == 0 {
-            return invalid("max_trials", self.max_trials.to_string(), "at least 1");
+        if self.max_trials == 0 || self.max_trials > MAX_TRIALS_LIMIT {
+            return invalid(
+                "max_trials",
+                self.max_trials.to_string(),
+                "from 1 to 1 000 000",
+            );
         }
         if self.irls_iterations > 1000 {
             return invalid(
