@@ -5,7 +5,7 @@
 
 use std::fs;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow};
 use clap::{Args, ValueEnum};
@@ -17,7 +17,7 @@ pub struct PoseArgs {
     /// elevation of the bearing in image i and in image j), with a header.
     #[arg(long)]
     pub input: PathBuf,
-    /// Where to write `pair,theta,phi,inliers,n,similarity` (default: standard output).
+    /// Where to write `pair,theta,phi,inliers,n,similarity` (default or `-`: standard output).
     #[arg(long)]
     pub output: Option<PathBuf>,
     /// Also score with a LUT table file (written by the main job under
@@ -84,11 +84,35 @@ pub fn pose(args: &PoseArgs) -> Result<()> {
 }
 
 fn emit(output: Option<&PathBuf>, bytes: &[u8]) -> Result<()> {
-    match output {
-        Some(path) => dataset::write_atomic(path, bytes).map_err(Into::into),
-        None => std::io::stdout()
+    write_output(output.map_or(Path::new("-"), PathBuf::as_path), bytes)
+}
+
+/// Writes a command's output to `path`: `-` is standard output; a new path
+/// or a regular file (also through a symbolic link, which stays a link) is
+/// written atomically (temporary file, then rename); anything else that
+/// exists (a FIFO, `/dev/null`, `/dev/stdout`) is opened and written, never
+/// replaced.
+pub fn write_output(path: &Path, bytes: &[u8]) -> Result<()> {
+    if path == Path::new("-") {
+        return std::io::stdout()
             .write_all(bytes)
-            .context("writing to standard output"),
+            .context("writing to standard output");
+    }
+    match fs::metadata(path) {
+        Ok(meta) if meta.is_file() => {
+            let real =
+                fs::canonicalize(path).with_context(|| format!("resolving {}", path.display()))?;
+            dataset::write_atomic(&real, bytes).map_err(Into::into)
+        }
+        Ok(_) => fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .and_then(|mut file| file.write_all(bytes))
+            .with_context(|| format!("writing {}", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            dataset::write_atomic(path, bytes).map_err(Into::into)
+        }
+        Err(e) => Err(e).with_context(|| format!("writing {}", path.display())),
     }
 }
 
@@ -119,7 +143,7 @@ pub struct FabmapArgs {
     /// Test bag-of-words file, the sequence to localise.
     #[arg(long)]
     pub test_bow: PathBuf,
-    /// Where to write the probability matrix (openFABMAP's layout, 17 significant digits).
+    /// Where to write the probability matrix (openFABMAP's layout, 17 significant digits); `-` for standard output.
     #[arg(long)]
     pub out: PathBuf,
     /// Also write the Chow-Liu tree (4 lines of V values).
@@ -156,9 +180,9 @@ pub fn fabmap(args: &FabmapArgs) -> Result<()> {
             args.test_bow.display()
         )
     })?;
-    dataset::write_atomic(&args.out, outputs.matrix_text.as_bytes())?;
+    write_output(&args.out, outputs.matrix_text.as_bytes())?;
     if let Some(tree) = &args.tree_out {
-        dataset::write_atomic(tree, outputs.tree_csv_text.as_bytes())?;
+        write_output(tree, outputs.tree_csv_text.as_bytes())?;
     }
     Ok(())
 }
@@ -343,4 +367,43 @@ pub fn import(command: &ImportCommand) -> Result<()> {
         out.canonicalize().unwrap_or_else(|_| out.clone()).display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn outputs_write_through_links_and_into_special_files_without_replacing_them() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        // A new path and a regular file: written.
+        let plain = dir.path().join("out.csv");
+        write_output(&plain, b"one").expect("new");
+        write_output(&plain, b"two").expect("again");
+        assert_eq!(fs::read(&plain).expect("read"), b"two");
+        // A symbolic link to a file stays a link; the file gets the bytes.
+        let link = dir.path().join("link.csv");
+        std::os::unix::fs::symlink(&plain, &link).expect("symlink");
+        write_output(&link, b"three").expect("through the link");
+        assert!(
+            fs::symlink_metadata(&link)
+                .expect("link")
+                .file_type()
+                .is_symlink()
+        );
+        assert_eq!(fs::read(&plain).expect("read"), b"three");
+        // A FIFO (as `/dev/stdout` or a shell's process substitution is) is
+        // written into, not replaced by a regular file.
+        let fifo = dir.path().join("fifo");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        assert!(made.is_ok_and(|s| s.success()), "mkfifo");
+        let reader = {
+            let fifo = fifo.clone();
+            std::thread::spawn(move || fs::read(&fifo).expect("read the fifo"))
+        };
+        write_output(&fifo, b"streamed").expect("into the fifo");
+        assert_eq!(reader.join().expect("reader"), b"streamed");
+        let kind = fs::symlink_metadata(&fifo).expect("fifo").file_type();
+        assert!(!kind.is_file(), "still a FIFO");
+    }
 }
