@@ -467,8 +467,10 @@ pub struct ReportInputs<'a> {
 /// Evaluates every measure and writes the whole report; returns what
 /// `summary.json` holds.
 pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
-    let out = inputs.out_dir;
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // The report is written into a sibling folder and swapped in whole, so
+    // that the folder never mixes two runs (or a run that failed half-way).
+    let staging = staging_folder(inputs.out_dir)?;
+    let out = staging.as_path();
     let config = &inputs.loaded.config;
     let dataset = &inputs.prepared.dataset;
     let mut summaries = Vec::new();
@@ -733,7 +735,64 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
         &out.join("index.html"),
         html::page(&title, &tables, &page, &pages).as_bytes(),
     )?;
+    swap_into_place(&staging, inputs.out_dir)?;
     Ok(summary)
+}
+
+/// A new empty folder beside `target`, named after it, for writing a
+/// report that [`swap_into_place`] then puts at `target`. Folders that
+/// earlier runs left (killed before the swap; their process is gone) are
+/// removed first.
+fn staging_folder(target: &Path) -> Result<std::path::PathBuf> {
+    let parent = target.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+    let name = target
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let prefix = format!(".{name}.");
+    for entry in
+        std::fs::read_dir(parent).with_context(|| format!("listing {}", parent.display()))?
+    {
+        let entry = entry?;
+        let file_name = entry.file_name().to_string_lossy().into_owned();
+        // `.<name>.<pid>.writing` or `.old` of a process that is gone.
+        let Some(middle) = file_name.strip_prefix(&prefix).and_then(|rest| {
+            rest.strip_suffix(".writing")
+                .or_else(|| rest.strip_suffix(".old"))
+        }) else {
+            continue;
+        };
+        let gone = Path::new("/proc/self").exists()
+            && middle
+                .parse::<u32>()
+                .is_ok_and(|pid| !Path::new(&format!("/proc/{pid}")).exists());
+        if gone && entry.path().is_dir() {
+            let _ = std::fs::remove_dir_all(entry.path());
+        }
+    }
+    let staging = parent.join(format!(".{name}.{}.writing", std::process::id()));
+    std::fs::create_dir_all(&staging).with_context(|| format!("creating {}", staging.display()))?;
+    Ok(staging)
+}
+
+/// Puts the finished report folder `staging` at `target`: the previous
+/// report is moved aside, the new one renamed into place, the old one
+/// removed. At every moment `target` is one whole report (or, between the
+/// two renames, absent).
+fn swap_into_place(staging: &Path, target: &Path) -> Result<()> {
+    let aside = staging.with_extension("old");
+    if target.exists() {
+        std::fs::rename(target, &aside)
+            .with_context(|| format!("moving the previous report {} aside", target.display()))?;
+    }
+    std::fs::rename(staging, target)
+        .with_context(|| format!("moving the report into {}", target.display()))?;
+    if aside.exists() {
+        std::fs::remove_dir_all(&aside)
+            .with_context(|| format!("removing the previous report {}", aside.display()))?;
+    }
+    Ok(())
 }
 
 /// A file-name-safe form of a label.
@@ -1030,4 +1089,37 @@ pub fn peak_memory_mib() -> Option<f64> {
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_report_folder_is_replaced_whole() {
+        let reports = tempfile::tempdir().expect("tempdir");
+        let target = reports.path().join("run");
+        std::fs::create_dir_all(&target).expect("old report");
+        std::fs::write(target.join("from_the_old_run.html"), "old").expect("old file");
+        // A folder left by a killed run (a pid that cannot exist).
+        let leftover = reports.path().join(".run.4294967295.writing");
+        std::fs::create_dir_all(&leftover).expect("leftover");
+        let staging = staging_folder(&target).expect("staging");
+        assert!(!leftover.exists(), "a dead run's folder is removed");
+        std::fs::write(staging.join("index.html"), "new").expect("new file");
+        // The old report is whole until the swap.
+        assert!(target.join("from_the_old_run.html").is_file());
+        swap_into_place(&staging, &target).expect("swap");
+        let names: Vec<String> = std::fs::read_dir(&target)
+            .expect("report")
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            names,
+            vec!["index.html".to_string()],
+            "nothing of the old run is left"
+        );
+        let siblings = std::fs::read_dir(reports.path()).expect("reports").count();
+        assert_eq!(siblings, 1, "no staging or old folder is left");
+    }
 }
