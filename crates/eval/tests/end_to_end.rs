@@ -130,6 +130,42 @@ fn ci_config_end_to_end() {
     assert!(!resumed.all_from_cache);
     assert_same(&summary(&resumed), &reference, "resumed run");
 
+    // Damage the rendered dataset: the image table cut at a line break and
+    // one flipped bit in an image. The run re-renders that image, rewrites
+    // the table and ends with the same summary.
+    let rendered_dir = walk(&cache.path().join("datasets"))
+        .into_iter()
+        .find(|p| p.ends_with("images.csv"))
+        .expect("a rendered image table")
+        .parent()
+        .expect("its folder")
+        .to_path_buf();
+    let table = std::fs::read_to_string(rendered_dir.join("images.csv")).expect("table");
+    let cut: String = table.lines().take(10).map(|l| format!("{l}\n")).collect();
+    std::fs::write(rendered_dir.join("images.csv"), cut).expect("cut the table");
+    let png = walk(&rendered_dir)
+        .into_iter()
+        .find(|p| p.extension().is_some_and(|e| e == "png"))
+        .expect("a rendered image");
+    let mut bytes = std::fs::read(&png).expect("read an image");
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x01;
+    std::fs::write(&png, &bytes).expect("damage an image");
+    let repaired = run_in_pool(2, cache.path(), &reports.path().join("repaired"));
+    let dataset_stage = repaired
+        .stages
+        .iter()
+        .find(|(name, _)| name == "dataset")
+        .map(|(_, p)| *p);
+    assert!(
+        matches!(
+            dataset_stage,
+            Some(eval::stages::Provenance::Partly { computed: 1, .. })
+        ),
+        "one image is rendered again: {dataset_stage:?}"
+    );
+    assert_same(&summary(&repaired), &reference, "repaired dataset");
+
     // One thread, empty cache: the same bytes.
     let single_cache = tempfile::tempdir().expect("tempdir");
     let single = run_in_pool(1, single_cache.path(), &reports.path().join("single"));

@@ -107,10 +107,69 @@ fn image_path(run: &str, index: usize) -> String {
     format!("images/{run}/{index:05}.png")
 }
 
-/// Renders every image not yet on disk, then writes the description (last,
-/// so a folder with a `dataset.toml` is complete). Returns how many images
-/// were rendered.
+/// The file that lists every rendered image with its BLAKE3 hash.
+const MANIFEST: &str = "images.blake3";
+
+/// The images of `dir` whose content matches the manifest; a damaged one
+/// is named and removed (to be rendered again).
+fn verified_images(dir: &Path) -> Result<std::collections::HashSet<String>> {
+    let manifest = dir.join(MANIFEST);
+    let text = match fs::read_to_string(&manifest) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", manifest.display())),
+    };
+    let listed: Vec<(&str, &str)> = text
+        .lines()
+        .filter_map(|line| line.split_once("  "))
+        .collect();
+    let checked: Vec<Option<String>> = listed
+        .par_iter()
+        .map(|&(hash, path)| {
+            let file = dir.join(path);
+            match fs::read(&file) {
+                Ok(bytes) if blake3::hash(&bytes).to_hex().as_str() == hash => {
+                    Some(path.to_string())
+                }
+                Ok(_) => {
+                    eprintln!(
+                        "warning: rendering again the damaged image {}",
+                        file.display()
+                    );
+                    let _ = fs::remove_file(&file);
+                    None
+                }
+                Err(_) => None,
+            }
+        })
+        .collect();
+    Ok(checked.into_iter().flatten().collect())
+}
+
+/// Writes the manifest of every image of `records` (each on disk).
+fn write_manifest(dir: &Path, records: &[ImageRecord]) -> Result<()> {
+    let lines: Vec<String> = records
+        .par_iter()
+        .map(|record| -> Result<String> {
+            let file = dir.join(&record.path);
+            let bytes = fs::read(&file).with_context(|| format!("reading {}", file.display()))?;
+            Ok(format!(
+                "{}  {}\n",
+                blake3::hash(&bytes).to_hex(),
+                record.path
+            ))
+        })
+        .collect::<Result<_>>()?;
+    dataset::write_atomic(&dir.join(MANIFEST), lines.concat().as_bytes())?;
+    Ok(())
+}
+
+/// Renders every image not on disk or not matching the manifest of
+/// earlier renders, then writes the manifest, the image table and the
+/// description (last, so a folder with a `dataset.toml` is complete).
+/// Returns how many images were rendered.
 fn render_missing(scenario: &homesim::Scenario, dir: &Path) -> Result<u64> {
+    let verified = verified_images(dir)?;
     let mut jobs = Vec::new();
     let mut runs = Vec::new();
     let mut records = Vec::new();
@@ -124,7 +183,7 @@ fn render_missing(scenario: &homesim::Scenario, dir: &Path) -> Result<u64> {
         });
         for (k, shot) in run.images.iter().enumerate() {
             let path = image_path(&run.name, k);
-            if !dir.join(&path).is_file() {
+            if !verified.contains(&path) {
                 jobs.push((run_index, k, path.clone()));
             }
             records.push(ImageRecord {
@@ -161,7 +220,11 @@ fn render_missing(scenario: &homesim::Scenario, dir: &Path) -> Result<u64> {
             })?;
         bar.finish_and_clear();
     }
-    if rendered > 0 || !dir.join(dataset::format::DATASET_TOML).is_file() {
+    write_manifest(dir, &records)?;
+    // The description and the table are rewritten every time (they are
+    // small and follow from the scenario), so a damaged one never loses
+    // images.
+    {
         let description = DatasetDescription {
             name: format!(
                 "homesim-{}",
