@@ -305,9 +305,7 @@ fn store_key(
     config: &correspondences::MatchConfig,
     pairs: &[dataset::PairId],
 ) -> CacheKey {
-    CacheKey::of_bytes(
-        &correspondences::StoreKey::new(features.key.digest(), *config, pairs).digest(),
-    )
+    CacheKey::of_bytes(&matching_stage::store_key(features, config, pairs).digest())
 }
 
 /// A key over the ground truth of the images of `pairs`: each one's camera

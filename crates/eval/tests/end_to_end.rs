@@ -217,6 +217,48 @@ fn ci_config_end_to_end() {
     let as_synthetic: Value = serde_json::from_str(&reference).expect("parses");
     assert_eq!(as_folder["measures"], as_synthetic["measures"]);
     assert_eq!(as_folder["fabmap"], as_synthetic["fabmap"]);
+
+    // A changed evaluation image re-matches its own pairs only: the
+    // training pairs' store is keyed by the training images' features.
+    let table = std::fs::read_to_string(rendered.join("images.csv")).expect("table");
+    let evaluation_image = table
+        .lines()
+        .nth(1)
+        .and_then(|row| row.split(',').next())
+        .expect("a first evaluation image");
+    let other = table
+        .lines()
+        .nth(2)
+        .and_then(|row| row.split(',').next())
+        .expect("a second one");
+    std::fs::copy(rendered.join(other), rendered.join(evaluation_image)).expect("replace an image");
+    let changed = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .expect("pool")
+        .install(|| {
+            eval::pipeline::run(
+                &config_path,
+                folder_cache.path(),
+                &reports.path().join("folder"),
+            )
+        })
+        .expect("the changed folder runs");
+    let provenance = |name: &str| {
+        changed
+            .stages
+            .iter()
+            .find(|(stage, _)| stage == name)
+            .map(|(_, p)| *p)
+    };
+    assert_eq!(
+        provenance("matching (training)"),
+        Some(eval::stages::Provenance::FromCache)
+    );
+    assert_ne!(
+        provenance("matching (evaluation)"),
+        Some(eval::stages::Provenance::FromCache)
+    );
 }
 
 fn walk(dir: &Path) -> Vec<PathBuf> {

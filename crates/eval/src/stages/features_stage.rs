@@ -24,6 +24,29 @@ pub struct ImageFeatures {
     pub bearings: Vec<Vec<dataset::Bearing>>,
     /// A key over the feature config and every image's content.
     pub key: CacheKey,
+    /// The feature config's key (with the camera's).
+    config_key: CacheKey,
+    /// Each image's content key.
+    image_keys: Vec<CacheKey>,
+}
+
+impl ImageFeatures {
+    /// A key over the features of the images `pairs` use (their ids and
+    /// contents, and the feature config): what matching those pairs
+    /// depends on, so that other images can change without re-matching.
+    pub fn key_of_pairs(&self, pairs: &[dataset::PairId]) -> CacheKey {
+        let mut images: Vec<ImageId> = pairs.iter().flat_map(|p| [p.lo(), p.hi()]).collect();
+        images.sort_unstable();
+        images.dedup();
+        let ids: Vec<u32> = images.iter().map(|i| i.0).collect();
+        let keys: Vec<&CacheKey> = images.iter().map(|i| &self.image_keys[i.index()]).collect();
+        CacheKey::new(
+            "features-of-images",
+            FEATURES_VERSION,
+            &(self.config_key.as_str(), ids),
+            &keys,
+        )
+    }
 }
 
 /// Extracts (or loads from the cache) the features of every image.
@@ -123,5 +146,7 @@ pub fn extract_all(
         laplacian,
         bearings,
         key,
+        config_key,
+        image_keys,
     })
 }

@@ -181,6 +181,12 @@ fn match_pair(
         .expect("descriptor sets of one extractor have equal dimensions")
 }
 
+/// What a store of matches of `pairs` depends on: the features of the
+/// images they use, the matcher's config and the pair list.
+pub fn store_key(features: &ImageFeatures, config: &MatchConfig, pairs: &[PairId]) -> StoreKey {
+    StoreKey::new(features.key_of_pairs(pairs).digest(), *config, pairs)
+}
+
 /// Matches every pair of `pairs` not yet in the store and returns the store.
 pub fn match_pairs(
     stage: &str,
@@ -191,7 +197,7 @@ pub fn match_pairs(
     log: &mut StageLog,
 ) -> Result<CorrespondenceStore> {
     let started = log.start();
-    let key = StoreKey::new(features.key.digest(), *config, pairs);
+    let key = store_key(features, config, pairs);
     let dir = cache.entry_dir(
         "matches",
         &crate::cache::CacheKey::of_bytes(stage.as_bytes()),
