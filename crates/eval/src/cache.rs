@@ -159,9 +159,97 @@ pub fn read_blob(path: &Path) -> Result<Blob> {
     Ok(Blob::Valid(payload.to_vec()))
 }
 
+/// A stage output read from the cache or computed, with its stored bytes.
+pub struct Cached<T> {
+    /// The output.
+    pub value: T,
+    /// Its bytes as stored (the payload of its blob).
+    pub bytes: Vec<u8>,
+    /// Whether it came from the cache.
+    pub from_cache: bool,
+}
+
+/// The one way a cached stage output is read or made: the blob at `path`
+/// if it is complete and `decode` accepts it; else `compute` runs and its
+/// bytes are stored. A damaged or unreadable entry is named in a warning
+/// (with `what` it holds) and recomputed, never used and never silently
+/// replaced.
+pub fn get_or_compute<T>(
+    path: &Path,
+    what: &str,
+    decode: impl FnOnce(&[u8]) -> std::result::Result<T, String>,
+    compute: impl FnOnce() -> Result<(T, Vec<u8>)>,
+) -> Result<Cached<T>> {
+    match read_blob(path)? {
+        Blob::Valid(bytes) => match decode(&bytes) {
+            Ok(value) => {
+                return Ok(Cached {
+                    value,
+                    bytes,
+                    from_cache: true,
+                });
+            }
+            Err(why) => eprintln!(
+                "warning: recomputing the {what} in {}: it is unreadable ({why})",
+                path.display()
+            ),
+        },
+        Blob::Corrupt(why) => eprintln!(
+            "warning: recomputing the {what} in {}: it is damaged ({why})",
+            path.display()
+        ),
+        Blob::Missing => {}
+    }
+    let (value, bytes) = compute()?;
+    write_blob(path, &bytes)?;
+    Ok(Cached {
+        value,
+        bytes,
+        from_cache: false,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn get_or_compute_reads_verified_entries_and_recomputes_damaged_ones() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("entry");
+        let decode = |bytes: &[u8]| -> std::result::Result<u32, String> {
+            std::str::from_utf8(bytes)
+                .map_err(|e| e.to_string())?
+                .parse()
+                .map_err(|e: std::num::ParseIntError| e.to_string())
+        };
+        let computed = std::cell::Cell::new(0);
+        let compute = |value: u32| {
+            computed.set(computed.get() + 1);
+            Ok((value, value.to_string().into_bytes()))
+        };
+        let first = get_or_compute(&path, "number", decode, || compute(7)).expect("computed");
+        assert!(!first.from_cache && first.value == 7);
+        let again = get_or_compute(&path, "number", decode, || compute(8)).expect("cached");
+        assert!(again.from_cache && again.value == 7 && computed.get() == 1);
+        // A flipped byte: damaged, recomputed.
+        let mut bytes = std::fs::read(&path).expect("read");
+        let last = bytes.len() - 1;
+        bytes[last] ^= 1;
+        std::fs::write(&path, &bytes).expect("damage");
+        let repaired = get_or_compute(&path, "number", decode, || compute(9)).expect("recomputed");
+        assert!(!repaired.from_cache && repaired.value == 9 && computed.get() == 2);
+        // A verified entry the decoder refuses: recomputed too.
+        write_blob(&path, b"not a number").expect("write");
+        let refused = get_or_compute(&path, "number", decode, || compute(10)).expect("recomputed");
+        assert!(!refused.from_cache && refused.value == 10);
+        assert_eq!(
+            get_or_compute(&path, "number", decode, || compute(11))
+                .expect("cached")
+                .value,
+            10
+        );
+    }
 
     #[derive(Serialize)]
     struct Config {

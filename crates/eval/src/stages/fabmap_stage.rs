@@ -8,7 +8,7 @@ use rand::SeedableRng;
 use rand::seq::index::sample;
 use serde::{Deserialize, Serialize};
 
-use crate::cache::{Blob, Cache, CacheKey, read_blob, write_blob};
+use crate::cache::{Cache, CacheKey, get_or_compute};
 use crate::config::FabmapProtocol;
 use crate::stages::features_stage::ImageFeatures;
 use crate::stages::{Provenance, StageLog};
@@ -54,12 +54,30 @@ pub fn run(
         &[&features.key],
     );
     let path = cache.entry_dir("fabmap", &key)?.join("fabmap.json");
-    if let Blob::Valid(bytes) = read_blob(&path)?
-        && let Ok(result) = serde_json::from_slice::<FabmapResult>(&bytes)
-    {
-        log.finish("FAB-MAP", started, Provenance::FromCache);
-        return Ok(result);
-    }
+    let decode =
+        |bytes: &[u8]| serde_json::from_slice::<FabmapResult>(bytes).map_err(|e| e.to_string());
+    let cached = get_or_compute(&path, "FAB-MAP result", decode, || {
+        let result = compute(config, protocol, dataset, sequence, features)?;
+        let bytes = serde_json::to_vec(&result)?;
+        Ok((result, bytes))
+    })?;
+    log.finish(
+        "FAB-MAP",
+        started,
+        Provenance::from_cache(cached.from_cache),
+    );
+    Ok(cached.value)
+}
+
+/// Learns the vocabulary and the tree on the training images and scores
+/// the sequence.
+fn compute(
+    config: &fabmap::FabmapConfig,
+    protocol: &FabmapProtocol,
+    dataset: &Dataset,
+    sequence: &[ImageId],
+    features: &ImageFeatures,
+) -> Result<FabmapResult> {
     let training_images: Vec<ImageId> = (0..dataset.runs.len())
         .filter(|&r| dataset.runs[r].role == RunRole::Training)
         .flat_map(|r| dataset.run_images(r))
@@ -125,7 +143,5 @@ pub fn run(
         mean_words,
         query_times_us,
     };
-    write_blob(&path, &serde_json::to_vec(&result)?)?;
-    log.finish("FAB-MAP", started, Provenance::Computed);
     Ok(result)
 }

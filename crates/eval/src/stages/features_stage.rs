@@ -6,7 +6,7 @@ use dataset::{Dataset, ImageId};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use crate::cache::{Blob, Cache, CacheKey, read_blob, write_blob};
+use crate::cache::{Cache, CacheKey, get_or_compute};
 use crate::progress;
 use crate::stages::{Provenance, StageLog};
 
@@ -75,37 +75,19 @@ pub fn extract_all(
                 std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
             let image_key = CacheKey::of_bytes(&bytes);
             let entry = dir.join(format!("{image_key}.surf"));
-            let cached = match read_blob(&entry)? {
-                Blob::Valid(payload) => match features::Features::from_bytes(&payload) {
-                    Ok(found) => Some(found),
-                    Err(why) => {
-                        eprintln!(
-                            "warning: recomputing unreadable cache entry {} ({why})",
-                            entry.display()
-                        );
-                        None
-                    }
-                },
-                Blob::Corrupt(why) => {
-                    eprintln!(
-                        "warning: recomputing corrupt cache entry {} ({why})",
-                        entry.display()
-                    );
-                    None
-                }
-                Blob::Missing => None,
-            };
-            let found = match cached {
-                Some(found) => found,
-                None => {
-                    let image = dataset.read_image(id)?;
-                    let found = features::extract(&image, config, wraps)
-                        .with_context(|| format!("extracting features of {}", path.display()))?;
-                    write_blob(&entry, &found.to_bytes())?;
-                    computed.fetch_add(1, Ordering::Relaxed);
-                    found
-                }
-            };
+            let decode =
+                |bytes: &[u8]| features::Features::from_bytes(bytes).map_err(|e| e.to_string());
+            let cached = get_or_compute(&entry, "features", decode, || {
+                let image = dataset.read_image(id)?;
+                let found = features::extract(&image, config, wraps)
+                    .with_context(|| format!("extracting features of {}", path.display()))?;
+                let bytes = found.to_bytes();
+                Ok((found, bytes))
+            })?;
+            if !cached.from_cache {
+                computed.fetch_add(1, Ordering::Relaxed);
+            }
+            let found = cached.value;
             bar.inc(1);
             Ok((found, image_key))
         })

@@ -28,6 +28,15 @@ pub enum Provenance {
 }
 
 impl Provenance {
+    /// The provenance of one output: from the cache or computed.
+    pub fn from_cache(from_cache: bool) -> Self {
+        if from_cache {
+            Provenance::FromCache
+        } else {
+            Provenance::Computed
+        }
+    }
+
     /// The provenance of `total` items of which `computed` were computed now.
     pub fn of_counts(computed: u64, total: u64) -> Self {
         if computed == 0 {

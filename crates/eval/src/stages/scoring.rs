@@ -9,7 +9,7 @@ use correspondences::{CorrespondenceStore, Match};
 use dataset::{BearingPair, Dataset, PairId, RelativePose};
 use rayon::prelude::*;
 
-use crate::cache::{Blob, Cache, CacheKey, read_blob, write_blob};
+use crate::cache::{Cache, CacheKey, get_or_compute};
 use crate::config::{LutPosterior, SamePlacePrior};
 use crate::progress;
 use crate::stages::features_stage::ImageFeatures;
@@ -544,43 +544,32 @@ pub fn score_all(
     );
     let path = cache.entry_dir("scores", &key)?.join("scores.bin");
     let n = store.pairs().len();
-    let cached = match read_blob(&path)? {
-        Blob::Valid(bytes) => decode(&bytes, n),
-        Blob::Corrupt(why) => {
-            eprintln!(
-                "warning: recomputing damaged scores {} ({why})",
-                path.display()
-            );
-            None
+    let decode = |bytes: &[u8]| decode(bytes, n).ok_or_else(|| format!("not {n} pairs' scores"));
+    let cached = get_or_compute(&path, &format!("{label} scores"), decode, || {
+        let bar = progress::bar(&label, n as u64, "pairs");
+        let scores = (0..n)
+            .into_par_iter()
+            .map(|k| -> Result<PairScore> {
+                let matches = matches_of(store, k)?;
+                let input = PairInput {
+                    pair: store.pairs()[k],
+                    matches: &matches,
+                    features,
+                };
+                let score = measure.score(&input);
+                bar.inc(1);
+                Ok(score)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        bar.finish_and_clear();
+        if let Some(k) = scores.iter().position(|s| s.rank_score.is_nan()) {
+            bail!("{label}: pair {k} got a NaN score");
         }
-        Blob::Missing => None,
-    };
-    let (mut scores, provenance) = match cached {
-        Some(scores) => (scores, Provenance::FromCache),
-        None => {
-            let bar = progress::bar(&label, n as u64, "pairs");
-            let scores = (0..n)
-                .into_par_iter()
-                .map(|k| -> Result<PairScore> {
-                    let matches = matches_of(store, k)?;
-                    let input = PairInput {
-                        pair: store.pairs()[k],
-                        matches: &matches,
-                        features,
-                    };
-                    let score = measure.score(&input);
-                    bar.inc(1);
-                    Ok(score)
-                })
-                .collect::<Result<Vec<_>>>()?;
-            bar.finish_and_clear();
-            if let Some(k) = scores.iter().position(|s| s.rank_score.is_nan()) {
-                bail!("{label}: pair {k} got a NaN score");
-            }
-            write_blob(&path, &encode(&scores))?;
-            (scores, Provenance::Computed)
-        }
-    };
+        let bytes = encode(&scores);
+        Ok((scores, bytes))
+    })?;
+    let provenance = Provenance::from_cache(cached.from_cache);
+    let mut scores = cached.value;
     log.finish(&label, started, provenance);
     let prior = measure.adjust(&mut scores);
     Ok(MeasureScores {

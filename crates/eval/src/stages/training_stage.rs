@@ -8,7 +8,7 @@ use correspondences::CorrespondenceStore;
 use dataset::{BearingPair, Dataset, PairId};
 use rayon::prelude::*;
 
-use crate::cache::{Blob, Cache, CacheKey, read_blob, write_blob};
+use crate::cache::{Cache, CacheKey, get_or_compute};
 use crate::config::LutPosterior;
 use crate::config::RansacSection;
 use crate::progress;
@@ -282,11 +282,7 @@ fn train_same_place(
     log: &mut StageLog,
 ) -> Result<(lut::SamePlaceModel, CacheKey)> {
     let TrainingData {
-        dataset,
-        store,
-        store_key,
-        features,
-        cache,
+        store_key, cache, ..
     } = *data;
     let started = log.start();
     let stage = format!("LUT{} same-place training", table.n_bins());
@@ -301,28 +297,46 @@ fn train_same_place(
         &[table_key, store_key],
     );
     let path = cache.entry_dir("same-place", &key)?.join("model.json");
-    match read_blob(&path)? {
-        Blob::Valid(bytes) => match serde_json::from_slice::<lut::SamePlaceModel>(&bytes) {
-            Ok(model) if model.n_bins() == table.n_bins() => {
-                log.finish(&stage, started, Provenance::FromCache);
-                return Ok((model, CacheKey::of_bytes(&bytes)));
-            }
-            _ => eprintln!(
-                "warning: retraining, the cached model {} is unusable",
-                path.display()
-            ),
-        },
-        Blob::Corrupt(why) => eprintln!(
-            "warning: retraining, the cached model {} is damaged ({why})",
-            path.display()
-        ),
-        Blob::Missing => {}
-    }
+    let decode = |bytes: &[u8]| match serde_json::from_slice::<lut::SamePlaceModel>(bytes) {
+        Ok(model) if model.n_bins() == table.n_bins() => Ok(model),
+        Ok(model) => Err(format!(
+            "a model of LUT{}, not LUT{}",
+            model.n_bins(),
+            table.n_bins()
+        )),
+        Err(e) => Err(e.to_string()),
+    };
+    let cached = get_or_compute(&path, "same-place model", decode, || {
+        let model = fit_same_place(table, places, chance_alpha, data, &stage)?;
+        let bytes = serde_json::to_vec(&model)?;
+        Ok((model, bytes))
+    })?;
+    log.finish(&stage, started, Provenance::from_cache(cached.from_cache));
+    // The scores depend on the model's content, not on how it was made.
+    let model_key = CacheKey::of_bytes(&cached.bytes);
+    Ok((cached.value, model_key))
+}
+
+/// Trains the same-place model of `table` on the training pairs and fits
+/// its weights on held-out folds.
+fn fit_same_place(
+    table: &lut::LutTable,
+    places: &metrics::MetricsConfig,
+    chance_alpha: f64,
+    data: &TrainingData<'_>,
+    stage: &str,
+) -> Result<lut::SamePlaceModel> {
+    let TrainingData {
+        dataset,
+        store,
+        features,
+        ..
+    } = *data;
     let pass = TrainingPass::new(table.binning(), dataset, store, features)?;
     let context = || format!("{stage} on {} training pairs", store.pairs().len());
     let model = pass
         .fold(
-            &stage,
+            stage,
             || lut::SamePlaceTrainer::new(&pass.binning),
             |trainer, pair| add_same_place_pair(trainer, pair, places),
             |total, trainer| {
@@ -334,7 +348,7 @@ fn train_same_place(
         .with_context(context)?;
     let fit =
         cross_fitted_weights(&pass, table.header(), places, chance_alpha).with_context(context)?;
-    let model = match fit {
+    Ok(match fit {
         Some(fit) => model.with_fit(fit),
         None => {
             eprintln!(
@@ -343,12 +357,7 @@ fn train_same_place(
             );
             model
         }
-    };
-    let bytes = serde_json::to_vec(&model)?;
-    write_blob(&path, &bytes)?;
-    log.finish(&stage, started, Provenance::Computed);
-    // The scores depend on the model's content, not on how it was made.
-    Ok((model, CacheKey::of_bytes(&bytes)))
+    })
 }
 
 /// Adds a pair to a same-place trainer, unless it lies between the two
@@ -532,11 +541,7 @@ pub fn choose_threshold(
     log: &mut StageLog,
 ) -> Result<Option<SweepResult>> {
     let TrainingData {
-        dataset,
-        store,
-        store_key,
-        features,
-        cache,
+        store_key, cache, ..
     } = *data;
     if section.sweep_thresholds_px.is_empty() {
         return Ok(None);
@@ -549,12 +554,34 @@ pub fn choose_threshold(
         &[store_key],
     );
     let path = cache.entry_dir("ransac-sweep", &key)?.join("sweep.json");
-    if let Blob::Valid(bytes) = read_blob(&path)?
-        && let Ok(result) = serde_json::from_slice::<SweepResult>(&bytes)
-    {
-        log.finish("RANSAC sweep", started, Provenance::FromCache);
-        return Ok(Some(result));
-    }
+    let decode =
+        |bytes: &[u8]| serde_json::from_slice::<SweepResult>(bytes).map_err(|e| e.to_string());
+    let cached = get_or_compute(&path, "RANSAC sweep", decode, || {
+        let result = sweep(section, pixel_angle_rad, seed, data)?;
+        let bytes = serde_json::to_vec(&result)?;
+        Ok((result, bytes))
+    })?;
+    log.finish(
+        "RANSAC sweep",
+        started,
+        Provenance::from_cache(cached.from_cache),
+    );
+    Ok(Some(cached.value))
+}
+
+/// Sweeps the RANSAC threshold on training pairs a short distance apart.
+fn sweep(
+    section: &RansacSection,
+    pixel_angle_rad: f64,
+    seed: u64,
+    data: &TrainingData<'_>,
+) -> Result<SweepResult> {
+    let TrainingData {
+        dataset,
+        store,
+        features,
+        ..
+    } = *data;
     let pairs = store.pairs();
     let truth = pair_truth(dataset, pairs);
     let near: Vec<usize> = (0..pairs.len())
@@ -600,9 +627,7 @@ pub fn choose_threshold(
             .collect(),
         pairs: training.len(),
     };
-    write_blob(&path, &serde_json::to_vec(&result)?)?;
-    log.finish("RANSAC sweep", started, Provenance::Computed);
-    Ok(Some(result))
+    Ok(result)
 }
 
 /// The training pair 0.3–1.0 m apart with the most matches, for the LUT
