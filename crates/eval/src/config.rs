@@ -453,10 +453,41 @@ pub fn load(path: &Path) -> Result<LoadedConfig> {
         .with_context(|| format!("reading the configuration {}", path.display()))?;
     let config: EvalConfig =
         toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    refuse_ignored_keys(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let loaded = LoadedConfig { config, base_dir };
     validate(&loaded).with_context(|| format!("{}: invalid configuration", path.display()))?;
     Ok(loaded)
+}
+
+/// Keys the schema would accept and then ignore: `[lut] n_bins` (each LUT
+/// measure sets its own) and anything but `kind` on a measure without
+/// parameters.
+fn refuse_ignored_keys(text: &str) -> Result<()> {
+    let table: toml::Table = toml::from_str(text)?;
+    if table
+        .get("lut")
+        .and_then(toml::Value::as_table)
+        .is_some_and(|lut| lut.contains_key("n_bins"))
+    {
+        bail!("lut.n_bins: each LUT measure sets its bins ([[measures]] kind = \"lut\", bins = N)");
+    }
+    let measures = table.get("measures").and_then(toml::Value::as_array);
+    for (k, measure) in measures.into_iter().flatten().enumerate() {
+        let Some(measure) = measure.as_table() else {
+            continue;
+        };
+        let kind = measure
+            .get("kind")
+            .and_then(toml::Value::as_str)
+            .unwrap_or("");
+        if kind != "lut"
+            && let Some(key) = measure.keys().find(|key| key.as_str() != "kind")
+        {
+            bail!("measures[{k}].{key}: a {kind:?} measure takes no parameters");
+        }
+    }
+    Ok(())
 }
 
 fn validate(loaded: &LoadedConfig) -> Result<()> {
@@ -515,6 +546,11 @@ fn validate(loaded: &LoadedConfig) -> Result<()> {
             );
         }
     }
+    // The shared LUT settings first, so that their errors name `lut`, not a measure.
+    config
+        .lut
+        .validate()
+        .map_err(|e| anyhow::anyhow!("lut: {e}"))?;
     for (k, measure) in config.measures.iter().enumerate() {
         if config.measures[..k].contains(measure) {
             bail!("measures[{k}]: {} is listed twice", measure.label());
@@ -570,10 +606,6 @@ fn validate(loaded: &LoadedConfig) -> Result<()> {
     {
         bail!("ransac.pose_seeds: must be from 1 to 100, got {seeds}");
     }
-    config
-        .lut
-        .validate()
-        .map_err(|e| anyhow::anyhow!("lut: {e}"))?;
     config
         .fabmap
         .validate()
@@ -753,6 +785,25 @@ mod tests {
         let error = load_text("name = \"bad name\"\n[dataset]\nsource = \"synthetic\"\n")
             .expect_err("refused");
         assert!(format!("{error:#}").contains("name"), "{error:#}");
+        // Keys that would be ignored, and errors that name the right key.
+        for (section, key) in [
+            ("[lut]\nn_bins = 64", "lut.n_bins"),
+            (
+                "[[measures]]\nkind = \"fabmap\"\nbins = 16",
+                "measures[0].bins",
+            ),
+            (
+                "[[measures]]\nkind = \"lut\"\nbins = 16\n[lut]\nalpha = -1.0",
+                "lut: ",
+            ),
+        ] {
+            let error = load_text(&format!("{MINIMAL}{section}\n")).expect_err("refused");
+            let text = format!("{error:#}");
+            assert!(text.contains(key), "{key}: {text}");
+            if key == "lut: " {
+                assert!(!text.contains("measures["), "{text}");
+            }
+        }
         // Sizes that would abort on an allocation or never finish.
         for (section, key) in [
             (
