@@ -246,6 +246,18 @@ mod tests {
     }
 
     #[test]
+    fn unreadable_rows_name_their_line_as_a_number() {
+        let mut bytes = b"pair,ai,ei,aj,ej\np,0,0,0,0\n".to_vec();
+        bytes.extend_from_slice(b"q,0,\xff,0,0\n");
+        let error = read_correspondences_csv(bytes.as_slice()).expect_err("invalid UTF-8");
+        let text = error.to_string();
+        assert!(
+            text.contains("(line 3)") && !text.contains("Some("),
+            "{text}"
+        );
+    }
+
+    #[test]
     fn writes_header_rows_and_empty_pose() {
         let rows = [
             PoseCsvRow {

@@ -107,7 +107,7 @@ pub enum PoseError {
         expected: &'static str,
     },
     /// The CSV could not be read (I/O, invalid UTF-8, ...).
-    #[error("reading CSV (line {line:?}): {message}")]
+    #[error("reading CSV{}: {message}", line.map_or(String::new(), |l| format!(" (line {l})")))]
     CsvRead {
         /// The line, when known.
         line: Option<u64>,
