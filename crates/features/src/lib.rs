@@ -77,6 +77,12 @@ use image::{DynamicImage, GrayImage};
 use crate::descriptor::DescriptorWeights;
 use crate::integral::Integral;
 
+/// The version of the extractor's output: bump it whenever [`extract`]
+/// gives other features for the same image and configuration (caches of
+/// features are keyed by it). `tests/fingerprint.rs` holds the hash of the
+/// output on a fixture beside it, so a change without a bump fails a test.
+pub const EXTRACTOR_VERSION: u32 = 2;
+
 /// Extracts SURF features from `image`.
 ///
 /// `wrap_horizontally`: the image is a full panorama whose left and right

@@ -65,6 +65,13 @@ pub use ransac::{
     label_rng, pair_rng, refine_irls, required_trials, sample_three,
 };
 pub use solver::{solve_least_squares, solve_minimal};
+
+/// The version of the estimator's output: bump it whenever
+/// [`estimate_planar_pose`] (and so [`ransac_similarity`] and the
+/// threshold sweep) gives other results for the same correspondences,
+/// configuration and seed (caches of scores are keyed by it).
+/// `tests/fingerprint.rs` holds the hash of its output on synthetic pairs.
+pub const ESTIMATOR_VERSION: u32 = 1;
 pub use sweep::{ThresholdRow, ThresholdSweep, TrainingPair, pick_threshold, sweep_threshold};
 
 /// Errors of the pose crate.

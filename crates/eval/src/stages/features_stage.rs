@@ -10,9 +10,9 @@ use crate::cache::{Cache, CacheKey, get_or_compute};
 use crate::progress;
 use crate::stages::{Provenance, StageLog};
 
-/// Format version of the cached features; bump it when the extractor's
-/// output changes for the same config.
-const FEATURES_VERSION: u32 = 1;
+/// The version of the cached features: the extractor's own
+/// (`features::EXTRACTOR_VERSION`, fingerprinted in the features crate).
+const FEATURES_VERSION: u32 = features::EXTRACTOR_VERSION;
 
 /// The features of every image, with the key later stages build on.
 pub struct ImageFeatures {

@@ -146,7 +146,12 @@ impl PairMeasure for RansacMeasure {
         true
     }
     fn key(&self) -> CacheKey {
-        CacheKey::new("measure-ransac", 1, &(&self.config, self.seed), &[])
+        CacheKey::new(
+            "measure-ransac",
+            pose::ESTIMATOR_VERSION,
+            &(&self.config, self.seed),
+            &[],
+        )
     }
     fn score(&self, input: &PairInput<'_>) -> PairScore {
         thread_local! {

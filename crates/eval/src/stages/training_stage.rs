@@ -550,7 +550,7 @@ pub fn choose_threshold(
     let key = CacheKey::new(
         "ransac-sweep",
         TRAINING_VERSION,
-        &(section, pixel_angle_rad, seed),
+        &(section, pixel_angle_rad, seed, pose::ESTIMATOR_VERSION),
         &[store_key],
     );
     let path = cache.entry_dir("ransac-sweep", &key)?.join("sweep.json");
