@@ -84,6 +84,13 @@ mod synthetic;
 #[cfg(test)]
 mod tests;
 
+/// The version of the LUT's numbers: bump it whenever training or scoring
+/// gives other tables or scores for the same inputs (caches of tables and
+/// of LUT scores are keyed by it). A test in `tests.rs`
+/// (`output_changes_come_with_an_algorithm_version_bump`) holds the hash of
+/// the output on seeded inputs beside it.
+pub const ALGORITHM_VERSION: u32 = 3;
+
 pub use binning::{BinnedCorrespondence, KeypointBin, LutBinning, PoseBin};
 pub use config::{LutConfig, MAX_BINS, ZDefinition};
 pub use error::LutError;

@@ -1206,3 +1206,47 @@ fn lut128_planted_maxima_are_found_first_in_every_kernel() {
         }
     }
 }
+
+/// (algorithm version, BLAKE3 of seeded tables and their scores). The
+/// scores are hashed rounded to 1e-9, so that the kernels' last bits (which
+/// agree anyway, `all_kernels_agree_bit_for_bit`) cannot matter. After a
+/// deliberate change: bump `ALGORITHM_VERSION`, run this test, and store
+/// the hash it prints.
+const FINGERPRINT: (u32, &str) = (
+    3,
+    "b01fb3918d594701536b0fdfc2ffbcf1c418c6db0255938ed6090d04be9c9566",
+);
+
+#[test]
+fn output_changes_come_with_an_algorithm_version_bump() {
+    let mut hasher = blake3::Hasher::new();
+    let mut text = String::new();
+    for n_bins in [16u16, 32] {
+        let table = random_table(n_bins, 11);
+        hasher.update(&table.to_bytes());
+        let mut rng = Pcg64::seed_from_u64(12);
+        for count in [0usize, 3, 12, 60] {
+            let score = table
+                .score(&random_correspondences(&mut rng, n_bins, count))
+                .expect("bins in range");
+            let round = |v: f64| (v * 1e9).round();
+            text.push_str(&format!(
+                "{n_bins} {count} {} {} {} {} {} {}\n",
+                score.theta_bin,
+                score.phi_bin,
+                round(score.similarity),
+                round(score.log_odds),
+                round(score.log_evidence),
+                round(score.pose.theta_rad)
+            ));
+        }
+    }
+    hasher.update(text.as_bytes());
+    let hash = hasher.finalize().to_hex().to_string();
+    assert_eq!(
+        (ALGORITHM_VERSION, hash.as_str()),
+        FINGERPRINT,
+        "the LUT's output or version changed: bump lut::ALGORITHM_VERSION if the output \
+         changed, and store ({ALGORITHM_VERSION}, \"{hash}\") as FINGERPRINT\n{text}"
+    );
+}

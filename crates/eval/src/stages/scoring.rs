@@ -287,18 +287,24 @@ impl PairMeasure for LutMeasure {
     fn key(&self) -> CacheKey {
         let posterior = self.similarity.posterior();
         match &self.similarity {
-            LutSimilarity::BestBin | LutSimilarity::BestRotation => {
-                CacheKey::new("measure-lut", 2, &posterior, &[&self.table_key])
-            }
+            LutSimilarity::BestBin | LutSimilarity::BestRotation => CacheKey::new(
+                "measure-lut",
+                lut::ALGORITHM_VERSION,
+                &posterior,
+                &[&self.table_key],
+            ),
             LutSimilarity::RotationWindow { half_width_rad } => CacheKey::new(
                 "measure-lut",
-                3,
+                lut::ALGORITHM_VERSION,
                 &(posterior, half_width_rad),
                 &[&self.table_key],
             ),
-            LutSimilarity::SamePlace { model_key, .. } => {
-                CacheKey::new("measure-lut", 2, &posterior, &[&self.table_key, model_key])
-            }
+            LutSimilarity::SamePlace { model_key, .. } => CacheKey::new(
+                "measure-lut",
+                lut::ALGORITHM_VERSION,
+                &posterior,
+                &[&self.table_key, model_key],
+            ),
         }
     }
     fn adjust(&self, scores: &mut [PairScore]) -> Option<PriorChoice> {

@@ -18,12 +18,13 @@ use crate::stages::scoring::{
 };
 use crate::stages::{Provenance, StageLog};
 
-/// Format version of the cached tables and sweeps (3: the `lut` crate's
-/// file format 3, with the kernel).
-const TRAINING_VERSION: u32 = 3;
+/// Version of the cached RANSAC sweep's selection (the estimator's own
+/// version, `pose::ESTIMATOR_VERSION`, is in its key too).
+const SWEEP_VERSION: u32 = 3;
 
 /// Version of the same-place training (its samples, fit and held-out
-/// weights); its scores are keyed by the model's content.
+/// weights) on top of the `lut` crate's (`lut::ALGORITHM_VERSION`, in the
+/// key too); its scores are keyed by the model's content.
 const SAME_PLACE_VERSION: u32 = 1;
 
 /// What the training stages read: the training run's matches and features.
@@ -101,7 +102,7 @@ fn train_lut(
     } = *data;
     let started = log.start();
     let stage = format!("LUT{} training", config.n_bins);
-    let key = CacheKey::new("lut", TRAINING_VERSION, config, &[store_key]);
+    let key = CacheKey::new("lut", lut::ALGORITHM_VERSION, config, &[store_key]);
     cache.entry_dir("lut", &key)?;
     let path = cache.root().join(lut_table_file(&key));
     let training_hash = lut::TrainingSetHash(store_key.digest());
@@ -293,6 +294,7 @@ fn train_same_place(
             places.same_place_radius_m,
             places.other_place_radius_m,
             chance_alpha,
+            lut::ALGORITHM_VERSION,
         ),
         &[table_key, store_key],
     );
@@ -549,7 +551,7 @@ pub fn choose_threshold(
     let started = log.start();
     let key = CacheKey::new(
         "ransac-sweep",
-        TRAINING_VERSION,
+        SWEEP_VERSION,
         &(section, pixel_angle_rad, seed, pose::ESTIMATOR_VERSION),
         &[store_key],
     );
