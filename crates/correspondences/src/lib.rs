@@ -48,6 +48,13 @@ mod matcher;
 mod pairs;
 mod store;
 
+/// The version of the matcher's output: bump it whenever
+/// [`match_descriptors`] gives other matches for the same descriptors and
+/// configuration (stores of matches are keyed by it, through
+/// [`StoreKey`]). `tests/fingerprint.rs` holds the hash of its output on
+/// seeded descriptors.
+pub const MATCHER_VERSION: u32 = 1;
+
 pub use matcher::{
     DescriptorSet, FirstPass, Match, MatchConfig, PreparedDescriptors, exact_distance_sq,
     match_descriptors, match_descriptors_naive, match_prepared,

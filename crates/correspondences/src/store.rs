@@ -94,6 +94,7 @@ impl StoreKey {
         let mut h = blake3::Hasher::new();
         h.update(b"correspondences/store");
         h.update(&CHUNK_FORMAT_VERSION.to_le_bytes());
+        h.update(&crate::MATCHER_VERSION.to_le_bytes());
         h.update(&self.feature_config_hash);
         h.update(&self.match_config.ratio.to_bits().to_le_bytes());
         h.update(&[
