@@ -17,13 +17,26 @@ fn workspace_root() -> PathBuf {
 }
 
 fn run_in_pool(threads: usize, cache: &Path, reports: &Path) -> eval::pipeline::RunOutcome {
+    run_config_in_pool(
+        threads,
+        &workspace_root().join("configs/ci.toml"),
+        cache,
+        reports,
+    )
+}
+
+fn run_config_in_pool(
+    threads: usize,
+    config: &Path,
+    cache: &Path,
+    reports: &Path,
+) -> eval::pipeline::RunOutcome {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .expect("thread pool");
-    let config = workspace_root().join("configs/ci.toml");
-    pool.install(|| eval::pipeline::run(&config, cache, reports))
-        .expect("the ci configuration runs")
+    pool.install(|| eval::pipeline::run(config, cache, reports))
+        .unwrap_or_else(|e| panic!("{} runs: {e:#}", config.display()))
 }
 
 fn summary(outcome: &eval::pipeline::RunOutcome) -> String {
@@ -201,18 +214,12 @@ fn ci_config_end_to_end() {
     let config_path = reports.path().join("folder.toml");
     std::fs::write(&config_path, folder_config).expect("write config");
     let folder_cache = tempfile::tempdir().expect("tempdir");
-    let folder = rayon::ThreadPoolBuilder::new()
-        .num_threads(2)
-        .build()
-        .expect("pool")
-        .install(|| {
-            eval::pipeline::run(
-                &config_path,
-                folder_cache.path(),
-                &reports.path().join("folder"),
-            )
-        })
-        .expect("the folder dataset runs");
+    let folder = run_config_in_pool(
+        2,
+        &config_path,
+        folder_cache.path(),
+        &reports.path().join("folder"),
+    );
     let as_folder: Value = serde_json::from_str(&summary(&folder)).expect("parses");
     let as_synthetic: Value = serde_json::from_str(&reference).expect("parses");
     assert_eq!(as_folder["measures"], as_synthetic["measures"]);
@@ -232,18 +239,12 @@ fn ci_config_end_to_end() {
         .and_then(|row| row.split(',').next())
         .expect("a second one");
     std::fs::copy(rendered.join(other), rendered.join(evaluation_image)).expect("replace an image");
-    let changed = rayon::ThreadPoolBuilder::new()
-        .num_threads(2)
-        .build()
-        .expect("pool")
-        .install(|| {
-            eval::pipeline::run(
-                &config_path,
-                folder_cache.path(),
-                &reports.path().join("folder"),
-            )
-        })
-        .expect("the changed folder runs");
+    let changed = run_config_in_pool(
+        2,
+        &config_path,
+        folder_cache.path(),
+        &reports.path().join("folder"),
+    );
     let provenance = |name: &str| {
         changed
             .stages
