@@ -98,6 +98,7 @@ impl Cache {
                 return Err(e).with_context(|| format!("locking {}", lock_path.display()));
             }
         }
+        remove_temporaries(root);
         Ok(Self {
             root: root.to_path_buf(),
             _lock: lock,
@@ -109,6 +110,25 @@ impl Cache {
         let dir = self.root.join(stage).join(key.as_str());
         fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
         Ok(dir)
+    }
+}
+
+/// Removes the temporary files (`*.tmp`) that writers killed before their
+/// rename left under `dir`; run with the cache's lock held, so no writer of
+/// this cache is alive.
+fn remove_temporaries(dir: &Path) {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        match entry.file_type() {
+            Ok(kind) if kind.is_dir() => remove_temporaries(&path),
+            Ok(kind) if kind.is_file() && path.extension().is_some_and(|e| e == "tmp") => {
+                let _ = fs::remove_file(&path);
+            }
+            _ => {}
+        }
     }
 }
 
@@ -212,6 +232,18 @@ pub fn get_or_compute<T>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_cache_opens_clean_of_temporary_files() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let deep = dir.path().join("features").join("key");
+        std::fs::create_dir_all(&deep).expect("mkdir");
+        std::fs::write(deep.join(".a.surf.123-4.tmp"), b"half").expect("stale");
+        std::fs::write(deep.join("a.surf"), b"kept").expect("entry");
+        let _cache = Cache::open(dir.path()).expect("opens");
+        assert!(!deep.join(".a.surf.123-4.tmp").exists());
+        assert!(deep.join("a.surf").exists());
+    }
 
     #[test]
     fn get_or_compute_reads_verified_entries_and_recomputes_damaged_ones() {

@@ -198,10 +198,9 @@ pub fn match_pairs(
 ) -> Result<CorrespondenceStore> {
     let started = log.start();
     let key = store_key(features, config, pairs);
-    let dir = cache.entry_dir(
-        "matches",
-        &crate::cache::CacheKey::of_bytes(stage.as_bytes()),
-    )?;
+    // The folder is named by what the matches depend on, not by the stage's
+    // display name.
+    let dir = cache.entry_dir("matches", &crate::cache::CacheKey::of_bytes(&key.digest()))?;
     let mut store = CorrespondenceStore::open_or_create(&dir, &key, pairs)
         .with_context(|| format!("opening the correspondence store in {}", dir.display()))?;
     for (chunk, why) in store.corrupt_chunks() {
