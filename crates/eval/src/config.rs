@@ -18,8 +18,10 @@ use serde::{Deserialize, Serialize};
 pub struct EvalConfig {
     /// Name of the run; the report goes to `reports/<name>/`.
     pub name: String,
-    /// Master seed: pair sampling, the RANSAC RNG of each pair, the
-    /// vocabulary and the bootstrap derive their seeds from it.
+    /// Master seed: the pair samples, the RANSAC RNG of each pair and the
+    /// RANSAC threshold sweep derive their seeds from it. FAB-MAP's
+    /// vocabulary (`[fabmap] seed`) and the bootstrap (`[evaluation]
+    /// seed`) have seeds of their own.
     #[serde(default = "default_seed")]
     pub seed: u64,
     /// Where the images come from.
