@@ -123,12 +123,38 @@ pub struct Dataset {
     pub camera_identity: Vec<u8>,
     /// Columns of the image table that the format does not know (ignored).
     pub ignored_columns: Vec<String>,
+    /// Datasets whose training runs were added ([`Dataset::with_training_from`]):
+    /// where their images are and how they are read.
+    pub training_sources: Vec<TrainingSource>,
     /// Offset of the camera from the robot's rotation axis, metres (forward, left).
     pub camera_offset_m: [f64; 2],
     /// The runs, in the order of `dataset.toml`.
     pub runs: Vec<Run>,
     /// The images, in the order of the table; `ImageId(k)` is `images[k]`.
     pub images: Vec<ImageRecord>,
+}
+
+/// The images a dataset took from another dataset's training runs
+/// ([`Dataset::with_training_from`]): ids `first_image..` up to the next
+/// source's first (or the end).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainingSource {
+    /// The first image id of this source.
+    pub first_image: usize,
+    /// The other dataset's folder.
+    pub root: PathBuf,
+    /// Its image table (errors about its images name their line there).
+    pub image_table: PathBuf,
+    /// The line of each of its images in that table.
+    pub lines: Vec<u64>,
+    /// Its files' camera.
+    pub file_camera: CameraModel,
+    /// Its resampling to the panorama, if any.
+    pub view: Option<Arc<PanoramaView>>,
+    /// What identifies its camera for caches.
+    pub camera_identity: Vec<u8>,
+    /// Its camera's offset from the rotation axis, metres (forward, left).
+    pub camera_offset_m: [f64; 2],
 }
 
 /// The description of a dataset as `dataset.toml` holds it.
@@ -490,6 +516,7 @@ impl Dataset {
             view: camera.view.map(Arc::new),
             camera_identity: camera.identity,
             ignored_columns,
+            training_sources: Vec::new(),
             camera_offset_m: camera.offset_m,
             runs: description.runs,
             images,
@@ -507,17 +534,16 @@ impl Dataset {
     /// The image files that belong to a training run and to an evaluation
     /// run (the same file listed twice): what the learned parts of the
     /// measures have seen with its ground truth.
-    pub fn files_in_both_roles(&self) -> Vec<&str> {
-        let in_role = |role: RunRole| -> std::collections::BTreeSet<&str> {
-            self.images
-                .iter()
-                .filter(|image| self.runs[image.run].role == role)
-                .map(|image| image.path.as_str())
+    pub fn files_in_both_roles(&self) -> Vec<PathBuf> {
+        let in_role = |role: RunRole| -> std::collections::BTreeSet<PathBuf> {
+            (0..self.images.len())
+                .filter(|&k| self.runs[self.images[k].run].role == role)
+                .map(|k| self.image_file(ImageId(k as u32)))
                 .collect()
         };
         in_role(RunRole::Training)
             .intersection(&in_role(RunRole::Evaluation))
-            .copied()
+            .cloned()
             .collect()
     }
 
@@ -530,7 +556,7 @@ impl Dataset {
     /// the robot pose moved by the camera offset.
     pub fn camera_pose(&self, image: ImageId) -> WorldPose {
         let pose = self.images[image.index()].pose;
-        let [forward, left] = self.camera_offset_m;
+        let [forward, left] = self.source_of(image).camera_offset_m;
         let (sin, cos) = pose.psi_rad.sin_cos();
         WorldPose {
             x_m: pose.x_m + cos * forward - sin * left,
@@ -544,17 +570,17 @@ impl Dataset {
     /// camera model, and resampled to the panorama when the camera has one:
     /// the image the measures see, of size `camera.size()`.
     pub fn read_image(&self, image: ImageId) -> Result<image::GrayImage, DatasetError> {
-        let record = &self.images[image.index()];
-        let path = self.root.join(&record.path);
-        let line = image.0 as u64 + 2;
+        let source = self.source_of(image);
+        let path = self.image_file(image);
         let bad = |message: String| DatasetError::Image {
-            path: self.image_table.clone(),
-            line,
+            path: source.image_table.to_path_buf(),
+            line: source.line,
             message,
         };
+        let file_camera = source.file_camera;
         // The header's size first: a wrong (or huge) image is refused
         // before it is decoded.
-        let (width, height) = self.file_camera.size();
+        let (width, height) = file_camera.size();
         let reader = image::ImageReader::open(&path)
             .and_then(|r| r.with_guessed_format())
             .map_err(|e| bad(format!("{}: {e}", path.display())))?;
@@ -589,11 +615,155 @@ impl Dataset {
                 grey.height()
             )));
         }
-        Ok(match &self.view {
+        Ok(match source.view {
             Some(view) => view.apply(&grey),
             None => grey,
         })
     }
+
+    /// The file of an image.
+    pub fn image_file(&self, image: ImageId) -> PathBuf {
+        self.source_of(image)
+            .root
+            .join(&self.images[image.index()].path)
+    }
+
+    /// What identifies the camera an image was taken with, for caches.
+    pub fn camera_identity_of(&self, image: ImageId) -> &[u8] {
+        self.source_of(image).camera_identity
+    }
+
+    /// Where an image comes from: this dataset's folder, or the dataset
+    /// whose training runs were added.
+    fn source_of(&self, image: ImageId) -> ImageSourceRef<'_> {
+        let k = image.index();
+        match self
+            .training_sources
+            .iter()
+            .rev()
+            .find(|s| k >= s.first_image)
+        {
+            Some(source) => ImageSourceRef {
+                root: &source.root,
+                image_table: &source.image_table,
+                line: source.lines[k - source.first_image],
+                file_camera: &source.file_camera,
+                view: source.view.as_deref(),
+                camera_identity: &source.camera_identity,
+                camera_offset_m: source.camera_offset_m,
+            },
+            None => ImageSourceRef {
+                root: &self.root,
+                image_table: &self.image_table,
+                line: k as u64 + 2,
+                file_camera: &self.file_camera,
+                view: self.view.as_deref(),
+                camera_identity: &self.camera_identity,
+                camera_offset_m: self.camera_offset_m,
+            },
+        }
+    }
+
+    /// This dataset's evaluation runs with `training`'s training runs in
+    /// place of its own: the learned parts of the measures (the LUT, the
+    /// same-place model, the RANSAC threshold, the FAB-MAP vocabulary) then
+    /// learn from other images than they are evaluated on. The two must
+    /// read their images as the same camera. The added runs and homes are
+    /// named `<training name>/<run or home>`.
+    pub fn with_training_from(self, training: &Dataset) -> Result<Self, DatasetError> {
+        if training.camera != self.camera {
+            return Err(DatasetError::Description {
+                path: training.root.join(DATASET_TOML),
+                field: "camera".into(),
+                message: format!(
+                    "the training dataset's images are read as {}x{} {:?}, the evaluated ones as {}x{} {:?}: the measures need one camera (use [camera.panorama] to read both as the same band)",
+                    training.camera.size().0,
+                    training.camera.size().1,
+                    training.camera,
+                    self.camera.size().0,
+                    self.camera.size().1,
+                    self.camera
+                ),
+            });
+        }
+        if !training.training_sources.is_empty() {
+            return Err(DatasetError::Description {
+                path: training.root.join(DATASET_TOML),
+                field: "runs".into(),
+                message: "a training dataset cannot itself borrow training runs".into(),
+            });
+        }
+        let mut merged = self;
+        // Keep the evaluation runs and their images, in order.
+        let kept_runs: Vec<usize> = (0..merged.runs.len())
+            .filter(|&r| merged.runs[r].role == RunRole::Evaluation)
+            .collect();
+        let run_index = |old: usize| kept_runs.iter().position(|&r| r == old);
+        merged.images = merged
+            .images
+            .into_iter()
+            .filter_map(|mut image| {
+                image.run = run_index(image.run)?;
+                Some(image)
+            })
+            .collect();
+        merged.runs = kept_runs.iter().map(|&r| merged.runs[r].clone()).collect();
+        if merged.runs.is_empty() {
+            return Err(DatasetError::Description {
+                path: merged.root.join(DATASET_TOML),
+                field: "runs".into(),
+                message: "no evaluation run to evaluate".into(),
+            });
+        }
+        let first_image = merged.images.len();
+        let mut lines = Vec::new();
+        for (r, run) in training.runs.iter().enumerate() {
+            if run.role != RunRole::Training {
+                continue;
+            }
+            merged.runs.push(Run {
+                name: format!("{}/{}", training.name, run.name),
+                home: format!("{}/{}", training.name, run.home),
+                role: RunRole::Training,
+            });
+            let new_run = merged.runs.len() - 1;
+            for id in training.run_images(r) {
+                let mut image = training.images[id.index()].clone();
+                image.run = new_run;
+                merged.images.push(image);
+                lines.push(id.0 as u64 + 2);
+            }
+        }
+        if lines.is_empty() {
+            return Err(DatasetError::Description {
+                path: training.root.join(DATASET_TOML),
+                field: "runs".into(),
+                message: "the training dataset has no training run".into(),
+            });
+        }
+        merged.training_sources.push(TrainingSource {
+            first_image,
+            root: training.root.clone(),
+            image_table: training.image_table.clone(),
+            lines,
+            file_camera: training.file_camera.clone(),
+            view: training.view.clone(),
+            camera_identity: training.camera_identity.clone(),
+            camera_offset_m: training.camera_offset_m,
+        });
+        Ok(merged)
+    }
+}
+
+/// Where one image's file is and how it is read.
+struct ImageSourceRef<'a> {
+    root: &'a Path,
+    image_table: &'a Path,
+    line: u64,
+    file_camera: &'a CameraModel,
+    view: Option<&'a PanoramaView>,
+    camera_identity: &'a [u8],
+    camera_offset_m: [f64; 2],
 }
 
 /// A camera description turned into models: the files' camera, the

@@ -35,7 +35,8 @@ pub use camera::{
 pub use format::{
     CameraDescription, Dataset, DatasetDescription, DatasetError, EquirectangularDescription,
     IMAGE_TABLE_COLUMNS, ImageRecord, OcamcalibDescription, PanoramaDescription,
-    PinholeDescription, Run, RunRole, inside_folder, write_atomic, write_description,
+    PinholeDescription, Run, RunRole, TrainingSource, inside_folder, write_atomic,
+    write_description,
 };
 pub use geometry::{Bearing, BearingPair, RelativePose, WorldPose, wrap_angle};
 pub use ids::{ImageId, PairId};

@@ -543,3 +543,89 @@ fn a_huge_image_is_refused_from_its_header_before_decoding() {
         other => panic!("expected a size error, got {other:?}"),
     }
 }
+
+#[test]
+fn training_runs_can_come_from_another_dataset() {
+    let evaluated = tempfile::tempdir().expect("tempdir");
+    write_folder(
+        evaluated.path(),
+        GOOD_TOML,
+        GOOD_TABLE,
+        &["img/0.png", "img/1.png", "img/2.png"],
+    );
+    let training = tempfile::tempdir().expect("tempdir");
+    let training_toml = GOOD_TOML
+        .replace("name = \"tiny\"", "name = \"homes\"")
+        .replace(
+            "[[runs]]\nname = \"a1\"\nhome = \"a\"\nrole = \"evaluation\"\n",
+            "",
+        );
+    let training_table =
+        "image,run,home,room,t,x,y,psi\nimg/0.png,b1,b,hall,0,5,5,0\nimg/1.png,b1,b,hall,1,6,5,0\n";
+    write_folder(
+        training.path(),
+        &training_toml,
+        training_table,
+        &["img/0.png", "img/1.png"],
+    );
+    // The training dataset's second image is brighter, so reads show where they come from.
+    image::GrayImage::from_pixel(8, 4, image::Luma([200]))
+        .save(training.path().join("img/1.png"))
+        .expect("png");
+    let a = Dataset::load(evaluated.path()).expect("evaluated");
+    let b = Dataset::load(training.path()).expect("training");
+    let merged = a.with_training_from(&b).expect("merged");
+    let runs: Vec<(&str, &str, dataset::RunRole)> = merged
+        .runs
+        .iter()
+        .map(|r| (r.name.as_str(), r.home.as_str(), r.role))
+        .collect();
+    assert_eq!(
+        runs,
+        vec![
+            ("a1", "a", dataset::RunRole::Evaluation),
+            ("homes/b1", "homes/b", dataset::RunRole::Training)
+        ]
+    );
+    // a's own training image is gone; b's two are ids 2 and 3, read from b's folder.
+    assert_eq!(merged.images.len(), 4);
+    assert_eq!(
+        merged
+            .read_image(ImageId(3))
+            .expect("from b")
+            .get_pixel(0, 0)
+            .0,
+        [200]
+    );
+    assert_eq!(
+        merged
+            .read_image(ImageId(1))
+            .expect("from a")
+            .get_pixel(0, 0)
+            .0,
+        [7]
+    );
+    assert!(merged.image_file(ImageId(2)).starts_with(training.path()));
+    assert_eq!(merged.camera_pose(ImageId(3)).x_m, 6.0);
+    assert!(
+        merged.files_in_both_roles().is_empty(),
+        "same names, other files"
+    );
+    // Another camera is refused, naming the training dataset's camera.
+    let other = tempfile::tempdir().expect("tempdir");
+    let wide = training_toml.replace("width = 8", "width = 16");
+    write_folder(other.path(), &wide, training_table, &[]);
+    for name in ["img/0.png", "img/1.png"] {
+        image::GrayImage::new(16, 4)
+            .save(other.path().join(name))
+            .expect("png");
+    }
+    let c = Dataset::load(other.path()).expect("other camera");
+    match Dataset::load(evaluated.path())
+        .expect("evaluated")
+        .with_training_from(&c)
+    {
+        Err(DatasetError::Description { field, .. }) => assert_eq!(field, "camera"),
+        other => panic!("expected a camera error, got {other:?}"),
+    }
+}

@@ -26,6 +26,13 @@ pub struct EvalConfig {
     pub seed: u64,
     /// Where the images come from.
     pub dataset: DatasetSource,
+    /// Another dataset whose training runs the learned parts (the LUT, the
+    /// same-place models, the RANSAC threshold, the FAB-MAP vocabulary)
+    /// learn from, in place of `[dataset]`'s own: same keys as
+    /// `[dataset]`; its images must be read as the same camera. Default:
+    /// none, `[dataset]`'s training runs.
+    #[serde(default)]
+    pub training: Option<DatasetSource>,
     /// SURF detection and description (docs/design.md §3).
     #[serde(default)]
     pub features: features::SurfConfig,
@@ -410,7 +417,17 @@ impl LoadedConfig {
     /// The generator config of a synthetic dataset (the preset with the
     /// file's overrides); `None` for a dataset folder.
     pub fn homesim(&self) -> Result<Option<homesim::HomesimConfig>> {
-        match &self.config.dataset {
+        self.homesim_of(&self.config.dataset)
+    }
+
+    /// The folder of a dataset given by path.
+    pub fn dataset_folder(&self) -> Option<PathBuf> {
+        self.folder_of(&self.config.dataset)
+    }
+
+    /// The generator config of a synthetic source; `None` for a folder.
+    pub fn homesim_of(&self, source: &DatasetSource) -> Result<Option<homesim::HomesimConfig>> {
+        match source {
             DatasetSource::Synthetic { preset, homesim } => {
                 Ok(Some(apply_overrides(preset.config(), homesim)?))
             }
@@ -418,9 +435,9 @@ impl LoadedConfig {
         }
     }
 
-    /// The folder of a dataset given by path.
-    pub fn dataset_folder(&self) -> Option<PathBuf> {
-        match &self.config.dataset {
+    /// The folder of a source given by path (relative to the config file).
+    pub fn folder_of(&self, source: &DatasetSource) -> Option<PathBuf> {
+        match source {
             DatasetSource::Folder { path } => Some(self.base_dir.join(path)),
             DatasetSource::Synthetic { .. } => None,
         }
@@ -616,15 +633,19 @@ fn validate(loaded: &LoadedConfig) -> Result<()> {
         .evaluation
         .validate()
         .map_err(|e| anyhow::anyhow!("evaluation: {e}"))?;
-    if let Some(homesim) = loaded.homesim()? {
-        homesim
-            .validate()
-            .map_err(|e| anyhow::anyhow!("dataset.homesim: {e}"))?;
-    }
-    if let Some(folder) = loaded.dataset_folder()
-        && !folder.join(dataset::format::DATASET_TOML).is_file()
-    {
-        bail!("dataset.path: {} holds no dataset.toml", folder.display());
+    let sources = std::iter::once(("dataset", &config.dataset))
+        .chain(config.training.as_ref().map(|source| ("training", source)));
+    for (section, source) in sources {
+        if let Some(homesim) = loaded.homesim_of(source)? {
+            homesim
+                .validate()
+                .map_err(|e| anyhow::anyhow!("{section}.homesim: {e}"))?;
+        }
+        if let Some(folder) = loaded.folder_of(source)
+            && !folder.join(dataset::format::DATASET_TOML).is_file()
+        {
+            bail!("{section}.path: {} holds no dataset.toml", folder.display());
+        }
     }
     Ok(())
 }

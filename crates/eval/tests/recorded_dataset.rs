@@ -151,4 +151,53 @@ fn an_imported_one_home_recording_gets_a_report_that_fits_it() {
     assert_eq!(provenance("LUT128 training"), Provenance::Computed);
     assert_eq!(provenance("features"), Provenance::FromCache);
     assert_eq!(provenance("matching (training)"), Provenance::FromCache);
+
+    // The same recording with the learned parts trained on the synthetic
+    // homes' training run ([training]): no image is both trained on and
+    // evaluated, and the report no longer warns about it.
+    let independent = tmp.path().join("independent.toml");
+    std::fs::write(
+        &independent,
+        std::fs::read_to_string(&config).expect("config").replace(
+            "name = \"recording\"",
+            "name = \"independent\"\n[training]\nsource = \"synthetic\"\npreset = \"tiny\"",
+        ),
+    )
+    .expect("config");
+    let outcome = run(&independent, &cache, &tmp.path().join("reports"));
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(outcome.report_dir.join("summary.json")).expect("summary"),
+    )
+    .expect("json");
+    assert_eq!(
+        summary["dataset"]["protocol"]["files_in_both_roles"].as_u64(),
+        Some(0)
+    );
+    let training_runs: Vec<&serde_json::Value> = summary["dataset"]["runs"]
+        .as_array()
+        .expect("runs")
+        .iter()
+        .filter(|r| r["role"] == "training")
+        .collect();
+    assert_eq!(training_runs.len(), 1);
+    let synthetic_training = rendered
+        .runs
+        .iter()
+        .position(|r| r.role == dataset::RunRole::Training)
+        .expect("a synthetic training run");
+    let n = rendered.run_images(synthetic_training).len() as u64;
+    assert_eq!(training_runs[0]["images"].as_u64(), Some(n));
+    assert_eq!(
+        summary["dataset"]["training_pairs"].as_u64(),
+        Some(n * (n - 1) / 2)
+    );
+    let tables = std::fs::read_to_string(outcome.report_dir.join("tables.md")).expect("tables");
+    assert!(
+        !tables.contains("**Training shares"),
+        "no shared-training warning"
+    );
+    assert!(
+        tables.contains("**One home only**"),
+        "still one evaluated home"
+    );
 }

@@ -80,7 +80,7 @@ pub fn markdown(summary: &Summary, timings: &[PerPairTiming], same_place_radius_
         );
     }
     let ordering = &summary.ordering;
-    if homes.len() < 2 {
+    if evaluation_homes(summary) < 2 {
         let _ = writeln!(
             out,
             "\nNo ordering by onset: with one home every link is correct.\n"
@@ -182,6 +182,19 @@ pub fn markdown(summary: &Summary, timings: &[PerPairTiming], same_place_radius_
     out
 }
 
+/// The homes that evaluation runs drive through (a training dataset's
+/// homes are listed too but never evaluated).
+fn evaluation_homes(summary: &Summary) -> usize {
+    let homes: std::collections::BTreeSet<&str> = summary
+        .dataset
+        .runs
+        .iter()
+        .filter(|run| run.role == "evaluation")
+        .map(|run| run.home.as_str())
+        .collect();
+    homes.len()
+}
+
 /// How the evaluated pairs and FAB-MAP's images were chosen, and what a
 /// single home means for the home-recognition tables.
 fn protocol_note(out: &mut String, summary: &Summary) {
@@ -231,7 +244,7 @@ fn protocol_note(out: &mut String, summary: &Summary) {
             p.files_in_both_roles
         );
     }
-    if summary.dataset.homes.len() < 2 {
+    if evaluation_homes(summary) < 2 {
         let _ = writeln!(
             out,
             "**One home only**: every pair is a same-home pair, so home recognition (Tables 4.1–4.2, \

@@ -39,8 +39,6 @@ pub struct WhyInputs<'a> {
     pub ransac: Option<&'a RansacMeasure>,
     /// Every measure's evaluated pairs.
     pub evaluated: &'a [EvaluatedMeasure],
-    /// Home names.
-    pub homes: &'a [String],
 }
 
 /// Each measure's pairs ranked: the pair index at each rank, and the rank
@@ -62,10 +60,10 @@ impl Ranks {
     }
 }
 
-/// The granularity a page judges links at: homes when there are several,
-/// else rooms.
-fn judged_by_rooms(homes: usize, measure: &EvaluatedMeasure) -> bool {
-    homes < 2 && measure.room_pairs.is_some()
+/// The granularity a page judges links at: homes when the measure has
+/// pairs across homes, else rooms (when there are rooms).
+fn judged_by_rooms(measure: &EvaluatedMeasure) -> bool {
+    measure.room_pairs.is_some() && measure.pairs.iter().all(|p| p.same_home())
 }
 
 /// Writes `why_<measure>.html` for every measure and the pictures they
@@ -92,7 +90,7 @@ pub fn write_pages(inputs: &WhyInputs<'_>) -> Result<Vec<SubPage>> {
     let mut drawn: HashMap<PairId, String> = HashMap::new();
     let mut pages = Vec::new();
     for (m, measure) in inputs.evaluated.iter().enumerate() {
-        let by_rooms = judged_by_rooms(inputs.homes.len(), measure);
+        let by_rooms = judged_by_rooms(measure);
         // Each pair's truth at the page's granularity: Some(true) a true
         // link, Some(false) a mistake, None not judged (another home on a
         // room page).

@@ -728,7 +728,6 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
         matching: &config.matching,
         ransac: inputs.ransac,
         evaluated: inputs.evaluated,
-        homes: inputs.homes,
     })?;
     let title = format!("{}: image similarity for view-based mapping", config.name);
     dataset::write_atomic(

@@ -10,7 +10,7 @@ use image::ImageEncoder;
 use rayon::prelude::*;
 
 use crate::cache::{Cache, CacheKey};
-use crate::config::LoadedConfig;
+use crate::config::{DatasetSource, LoadedConfig};
 use crate::progress;
 use crate::stages::{Provenance, StageLog};
 
@@ -27,25 +27,65 @@ pub struct PreparedDataset {
     pub scenario: Option<homesim::Scenario>,
 }
 
-/// Loads or renders the dataset of a configuration.
+/// Loads or renders the dataset of a configuration, with the training runs
+/// of `[training]`'s dataset in place of its own when there is one.
 pub fn prepare(
     loaded: &LoadedConfig,
     cache: &Cache,
     log: &mut StageLog,
 ) -> Result<PreparedDataset> {
     let started = log.start();
-    if let Some(folder) = loaded.dataset_folder() {
+    let main = load_source(&loaded.config.dataset, loaded, cache)?;
+    let (dataset, rendered, total) = match &loaded.config.training {
+        None => (main.dataset, main.rendered, main.total),
+        Some(source) => {
+            let training = load_source(source, loaded, cache)?;
+            eprintln!(
+                "training: the training runs of {} in place of {}'s own",
+                training.dataset.name, main.dataset.name
+            );
+            let merged = main
+                .dataset
+                .with_training_from(&training.dataset)
+                .context("taking the training runs of [training]'s dataset")?;
+            (
+                merged,
+                main.rendered + training.rendered,
+                main.total + training.total,
+            )
+        }
+    };
+    warn_about(&dataset);
+    log.finish("dataset", started, Provenance::of_counts(rendered, total));
+    Ok(PreparedDataset {
+        dataset,
+        scenario: main.scenario,
+    })
+}
+
+/// A dataset loaded from its folder or rendered into the cache.
+struct Source {
+    dataset: Dataset,
+    scenario: Option<homesim::Scenario>,
+    /// Images rendered in this run, of `total`.
+    rendered: u64,
+    total: u64,
+}
+
+fn load_source(source: &DatasetSource, loaded: &LoadedConfig, cache: &Cache) -> Result<Source> {
+    if let Some(folder) = loaded.folder_of(source) {
         let dataset = Dataset::load(&folder)
             .with_context(|| format!("loading the dataset in {}", folder.display()))?;
-        warn_about(&dataset);
-        log.finish("dataset", started, Provenance::FromCache);
-        return Ok(PreparedDataset {
+        let total = dataset.images.len() as u64;
+        return Ok(Source {
             dataset,
             scenario: None,
+            rendered: 0,
+            total,
         });
     }
     let config = loaded
-        .homesim()?
+        .homesim_of(source)?
         .expect("a dataset is either a folder or synthetic");
     let key = CacheKey::new(
         "homesim",
@@ -60,10 +100,11 @@ pub fn prepare(
     let dataset = Dataset::load(&dir)
         .with_context(|| format!("loading the rendered dataset {}", dir.display()))?;
     let total = dataset.images.len() as u64;
-    log.finish("dataset", started, Provenance::of_counts(rendered, total));
-    Ok(PreparedDataset {
+    Ok(Source {
         dataset,
         scenario: Some(scenario),
+        rendered,
+        total,
     })
 }
 
@@ -96,9 +137,9 @@ fn warn_about(dataset: &Dataset) {
     let shared = dataset.files_in_both_roles();
     if !shared.is_empty() {
         eprintln!(
-            "warning: {} image files are in a training run and in an evaluation run (e.g. {:?}): the LUT, the RANSAC threshold and the FAB-MAP vocabulary learn from the images they are evaluated on, and the LUT's poses for those pairs are memorised, not estimated",
+            "warning: {} image files are in a training run and in an evaluation run (e.g. {}): the LUT, the RANSAC threshold and the FAB-MAP vocabulary learn from the images they are evaluated on, and the LUT's poses for those pairs are memorised, not estimated; [training] can name another dataset to learn from",
             shared.len(),
-            shared[0]
+            shared[0].display()
         );
     }
 }

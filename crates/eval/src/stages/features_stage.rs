@@ -57,10 +57,7 @@ pub fn extract_all(
     log: &mut StageLog,
 ) -> Result<ImageFeatures> {
     let started = log.start();
-    // The camera decides how an image file becomes the image SURF sees (a
-    // panorama band, an unwarped mirror image), so it is part of the key.
-    let camera_key = CacheKey::of_bytes(&dataset.camera_identity);
-    let config_key = CacheKey::new("features", FEATURES_VERSION, config, &[&camera_key]);
+    let config_key = CacheKey::new("features", FEATURES_VERSION, config, &[]);
     let dir = cache.entry_dir("features", &config_key)?;
     let wraps = dataset.camera.wraps_horizontally();
     let total = dataset.images.len() as u64;
@@ -70,10 +67,21 @@ pub fn extract_all(
         .into_par_iter()
         .map(|k| {
             let id = ImageId(k as u32);
-            let path = dataset.root.join(&dataset.images[k].path);
+            let path = dataset.image_file(id);
             let bytes =
                 std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
-            let image_key = CacheKey::of_bytes(&bytes);
+            // The camera decides how a file becomes the image SURF sees (a
+            // panorama band, an unwarped mirror image), so it is part of
+            // the image's key with the file's content.
+            let image_key = CacheKey::new(
+                "image",
+                1,
+                &(),
+                &[
+                    &CacheKey::of_bytes(&bytes),
+                    &CacheKey::of_bytes(dataset.camera_identity_of(id)),
+                ],
+            );
             let entry = dir.join(format!("{image_key}.surf"));
             let decode =
                 |bytes: &[u8]| features::Features::from_bytes(bytes).map_err(|e| e.to_string());
