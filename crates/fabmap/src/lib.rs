@@ -43,6 +43,13 @@ pub mod format;
 pub mod inference;
 pub mod vocabulary;
 
+/// The version of the crate's numbers: bump it whenever the vocabulary,
+/// the tree or the inference give other results for the same inputs (the
+/// pipeline's FAB-MAP cache is keyed by it). The inference is pinned by
+/// openFABMAP's outputs (`tests/fixtures.rs`); `tests/fingerprint.rs`
+/// holds the hash of a seeded vocabulary's word assignments.
+pub const ALGORITHM_VERSION: u32 = 1;
+
 pub use bow::{BagOfWords, BowSet, MAX_VOCABULARY, WordId};
 pub use chow_liu::{ChowLiuTree, MAX_TREE_VOCABULARY, train_chow_liu};
 pub use config::FabmapConfig;

@@ -13,7 +13,8 @@ use crate::config::FabmapProtocol;
 use crate::stages::features_stage::ImageFeatures;
 use crate::stages::{Provenance, StageLog};
 
-/// Format version of the cached FAB-MAP results.
+/// Format version of the cached FAB-MAP results (the crate's algorithm
+/// version, `fabmap::ALGORITHM_VERSION`, is in the key too).
 const FABMAP_VERSION: u32 = 2;
 
 /// FAB-MAP's pair scores on the subset.
@@ -50,7 +51,7 @@ pub fn run(
     let key = CacheKey::new(
         "fabmap",
         FABMAP_VERSION,
-        &(config, protocol, sequence),
+        &(config, protocol, sequence, fabmap::ALGORITHM_VERSION),
         &[&features.key],
     );
     let path = cache.entry_dir("fabmap", &key)?.join("fabmap.json");
