@@ -547,12 +547,8 @@ pub fn score_all(
 ) -> Result<MeasureScores> {
     let started = log.start();
     let label = measure.label();
-    let key = CacheKey::new(
-        "scores",
-        SCORES_VERSION,
-        &label,
-        &[&measure.key(), store_key],
-    );
+    // The measure's own key identifies it; its label is for display only.
+    let key = CacheKey::new("scores", SCORES_VERSION, &(), &[&measure.key(), store_key]);
     let path = cache.entry_dir("scores", &key)?.join("scores.bin");
     let n = store.pairs().len();
     let decode = |bytes: &[u8]| decode(bytes, n).ok_or_else(|| format!("not {n} pairs' scores"));
