@@ -536,6 +536,12 @@ fn decode(bytes: &[u8], expected: usize) -> Option<Vec<PairScore>> {
     )
 }
 
+/// The cache key of a measure's scores on a store of matches: the
+/// measure's own key and the store's; its label is for display only.
+pub fn scores_key(measure: &dyn PairMeasure, store_key: &CacheKey) -> CacheKey {
+    CacheKey::new("scores", SCORES_VERSION, &(), &[&measure.key(), store_key])
+}
+
 /// Scores every pair of the store under `measure`, or loads the scores.
 pub fn score_all(
     measure: &dyn PairMeasure,
@@ -547,8 +553,7 @@ pub fn score_all(
 ) -> Result<MeasureScores> {
     let started = log.start();
     let label = measure.label();
-    // The measure's own key identifies it; its label is for display only.
-    let key = CacheKey::new("scores", SCORES_VERSION, &(), &[&measure.key(), store_key]);
+    let key = scores_key(measure, store_key);
     let path = cache.entry_dir("scores", &key)?.join("scores.bin");
     let n = store.pairs().len();
     let decode = |bytes: &[u8]| decode(bytes, n).ok_or_else(|| format!("not {n} pairs' scores"));
@@ -612,4 +617,43 @@ pub fn time_measure(
         std::hint::black_box(score);
     }
     Ok(times)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A measure whose label and key are given.
+    struct Named(&'static str, u32);
+
+    impl PairMeasure for Named {
+        fn label(&self) -> String {
+            self.0.into()
+        }
+        fn estimates_pose(&self) -> bool {
+            false
+        }
+        fn key(&self) -> CacheKey {
+            CacheKey::new("named", 1, &self.1, &[])
+        }
+        fn score(&self, _input: &PairInput<'_>) -> PairScore {
+            PairScore {
+                rank_score: 0.0,
+                similarity: 0.0,
+                theta_rad: None,
+            }
+        }
+    }
+
+    #[test]
+    fn the_scores_key_follows_the_measure_and_the_matches_not_the_label() {
+        let store = CacheKey::of_bytes(b"store");
+        let key = |m: &Named| scores_key(m, &store).as_str().to_string();
+        assert_eq!(key(&Named("LUT16", 1)), key(&Named("renamed", 1)));
+        assert_ne!(key(&Named("LUT16", 1)), key(&Named("LUT16", 2)));
+        assert_ne!(
+            key(&Named("LUT16", 1)),
+            scores_key(&Named("LUT16", 1), &CacheKey::of_bytes(b"other")).as_str()
+        );
+    }
 }
