@@ -270,6 +270,10 @@ pub struct PinholeDescription {
     /// Azimuth of the optical axis in the robot frame, degrees (0: forward).
     #[serde(default)]
     pub yaw_deg: f64,
+    /// Elevation of the optical axis, degrees (0: horizontal; negative:
+    /// looking down).
+    #[serde(default)]
+    pub pitch_deg: f64,
     /// Camera position relative to the rotation axis, metres (forward, left).
     #[serde(default)]
     pub offset_m: [f64; 2],
@@ -805,6 +809,7 @@ impl CameraSetup {
                         pinhole.k2,
                         pinhole.yaw_deg.to_radians(),
                     )
+                    .and_then(|camera| camera.with_pitch(pinhole.pitch_deg.to_radians()))
                     .map_err(DescriptionError::Camera)?,
                 ),
                 None,

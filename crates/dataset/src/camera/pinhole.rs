@@ -2,9 +2,10 @@
 //! its two radial distortion terms.
 //!
 //! The optical frame is OpenCV's (x right, y down, z along the optical
-//! axis). The optical axis is horizontal and looks along the robot's
-//! azimuth `yaw`: the robot-frame bearing of an optical ray `(x, y, 1)` is
-//! `Rz(yaw) (1, −x, −y)`. A pixel `(u, v)` sees the normalised distorted
+//! axis). The optical axis looks along the robot's azimuth `yaw`, tilted
+//! up by `pitch` (0 by default: horizontal): the robot-frame bearing of an
+//! optical ray `(x, y, 1)` is `Rz(yaw) Ry(−pitch) (1, −x, −y)`, the pitch
+//! turning the forward axis towards up. A pixel `(u, v)` sees the normalised distorted
 //! point `((u − cx) / fx, (v − cy) / fy)`; distortion maps an undistorted
 //! point `p` to `p (1 + k1 r² + k2 r⁴)` with `r = |p|`.
 
@@ -23,6 +24,8 @@ pub struct Pinhole {
     k1: f64,
     k2: f64,
     yaw_rad: f64,
+    /// Elevation of the optical axis in the robot frame, radians.
+    pitch_rad: f64,
     /// The largest undistorted radius where distortion is still monotone
     /// (beyond it two radii map to one pixel, so no pixel is seen there).
     max_radius: f64,
@@ -77,6 +80,7 @@ impl Pinhole {
             k1,
             k2,
             yaw_rad,
+            pitch_rad: 0.0,
             max_radius: monotone_radius(k1, k2),
         };
         // Every pixel must see a ray: the image's farthest corner must lie
@@ -95,6 +99,19 @@ impl Pinhole {
 
     fn distorted_radius(&self, r: f64) -> f64 {
         r * self.distortion_factor(r * r)
+    }
+
+    /// The camera with its optical axis tilted up by `pitch_rad` (negative:
+    /// down), within ±π/2.
+    pub fn with_pitch(mut self, pitch_rad: f64) -> Result<Self, CameraError> {
+        if !pitch_rad.is_finite() || pitch_rad.abs() >= std::f64::consts::FRAC_PI_2 {
+            return Err(CameraError::NotFinite {
+                field: "pitch (finite, within ±90°)",
+                value: pitch_rad,
+            });
+        }
+        self.pitch_rad = pitch_rad;
+        Ok(self)
     }
 
     /// Image size `(width, height)` in pixels.
@@ -121,11 +138,14 @@ impl Pinhole {
         let r = self.undistort_radius(rd);
         let scale = if rd > 0.0 { r / rd } else { 1.0 };
         let (x, y) = (xd * scale, yd * scale);
+        // The level camera frame: forward 1, left −x, up −y; then the pitch
+        // (forward towards up), then the yaw.
+        let (sin_p, cos_p) = self.pitch_rad.sin_cos();
+        let (forward, up) = (cos_p + y * sin_p, sin_p - y * cos_p);
+        let left = -x;
         let (sin, cos) = self.yaw_rad.sin_cos();
-        // Robot frame before the yaw: forward 1, left −x, up −y.
-        let (forward, left) = (1.0, -x);
-        Bearing::from_vector([cos * forward - sin * left, sin * forward + cos * left, -y])
-            .expect("the forward component is 1")
+        Bearing::from_vector([cos * forward - sin * left, sin * forward + cos * left, up])
+            .expect("a ray of the optical half-space is not zero")
     }
 
     /// The pixel coordinate `(u, v)` where a bearing is seen; `None` behind
@@ -133,12 +153,16 @@ impl Pinhole {
     pub fn bearing_to_pixel(&self, bearing: &Bearing) -> Option<(f64, f64)> {
         let [bx, by, bz] = bearing.vector();
         let (sin, cos) = self.yaw_rad.sin_cos();
-        let forward = cos * bx + sin * by;
+        let level_forward = cos * bx + sin * by;
         let left = -sin * bx + cos * by;
+        // Undo the pitch: back to the optical axis and the image's up.
+        let (sin_p, cos_p) = self.pitch_rad.sin_cos();
+        let forward = cos_p * level_forward + sin_p * bz;
+        let up = -sin_p * level_forward + cos_p * bz;
         if forward <= 0.0 {
             return None;
         }
-        let (x, y) = (-left / forward, -bz / forward);
+        let (x, y) = (-left / forward, -up / forward);
         let r2 = x * x + y * y;
         if r2.sqrt() > self.max_radius {
             return None;
@@ -221,6 +245,35 @@ mod tests {
         assert!((right.azimuth_rad() - (0.3 - FRAC_PI_2 / 2.0)).abs() < 1e-12);
         let up = cam.pixel_to_bearing(320.0, -260.0);
         assert!((up.elevation_rad() - FRAC_PI_2 / 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_pitched_camera_sees_its_axis_at_the_pitch_and_round_trips() {
+        let cam = Pinhole::new(640, 480, 500.0, 500.0, 320.0, 240.0, 0.0, 0.0, 0.4)
+            .expect("valid")
+            .with_pitch(-0.05)
+            .expect("pitch");
+        let axis = cam.pixel_to_bearing(320.0, 240.0);
+        assert!((axis.elevation_rad() + 0.05).abs() < 1e-12);
+        assert!((axis.azimuth_rad() - 0.4).abs() < 1e-12);
+        // A pixel 500 px up from the centre is 45° above the axis: 0.735 rad up.
+        let up = cam.pixel_to_bearing(320.0, -260.0);
+        assert!((up.elevation_rad() - (FRAC_PI_2 / 2.0 - 0.05)).abs() < 1e-9);
+        for &(u, v) in &[(0.0, 0.0), (639.4, 479.4), (100.5, 400.25)] {
+            let (u2, v2) = cam
+                .bearing_to_pixel(&cam.pixel_to_bearing(u, v))
+                .expect("inside");
+            assert!(
+                (u - u2).abs() < 1e-9 && (v - v2).abs() < 1e-9,
+                "{u},{v} -> {u2},{v2}"
+            );
+        }
+        assert!(
+            Pinhole::new(640, 480, 500.0, 500.0, 320.0, 240.0, 0.0, 0.0, 0.0)
+                .expect("valid")
+                .with_pitch(2.0)
+                .is_err()
+        );
     }
 
     #[test]
