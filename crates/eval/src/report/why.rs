@@ -41,22 +41,44 @@ pub struct WhyInputs<'a> {
     pub evaluated: &'a [EvaluatedMeasure],
 }
 
-/// Each measure's pairs ranked: the pair index at each rank, and the rank
-/// of each pair (1 = most similar; ties keep pair order).
-struct Ranks {
-    order: Vec<usize>,
-    rank_of: Vec<usize>,
+/// The pair indices of `scores` from the most similar down (ties keep
+/// pair order, as the metrics rank them).
+fn ranked(scores: &[f64]) -> Vec<u32> {
+    let mut order: Vec<u32> = (0..scores.len() as u32).collect();
+    order.sort_by(|&a, &b| {
+        scores[b as usize]
+            .total_cmp(&scores[a as usize])
+            .then(a.cmp(&b))
+    });
+    order
 }
 
-impl Ranks {
-    fn of(scores: &[f64]) -> Self {
-        let mut order: Vec<usize> = (0..scores.len()).collect();
-        order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
-        let mut rank_of = vec![0; scores.len()];
-        for (rank, &k) in order.iter().enumerate() {
-            rank_of[k] = rank + 1;
+/// The 1-based ranks of the pairs `wanted` (indices into `scores`) in the
+/// order of [`ranked`], by counting the pairs ahead of each in one pass, so
+/// that no full rank table is held.
+fn ranks_of(scores: &[f64], wanted: &[usize]) -> Vec<usize> {
+    let mut ranks = vec![1; wanted.len()];
+    for (j, score) in scores.iter().enumerate() {
+        for (rank, &w) in ranks.iter_mut().zip(wanted) {
+            let ahead = match score.total_cmp(&scores[w]) {
+                std::cmp::Ordering::Greater => true,
+                std::cmp::Ordering::Equal => j < w,
+                std::cmp::Ordering::Less => false,
+            };
+            *rank += usize::from(ahead);
         }
-        Self { order, rank_of }
+    }
+    ranks
+}
+
+/// The index of `pair` among a measure's pairs (which are in canonical
+/// order for the pairwise measures and FAB-MAP alike; a linear search
+/// otherwise).
+fn index_of(pair_ids: &[PairId], pair: PairId) -> Option<usize> {
+    if pair_ids.is_sorted() {
+        pair_ids.binary_search(&pair).ok()
+    } else {
+        pair_ids.iter().position(|&p| p == pair)
     }
 }
 
@@ -66,24 +88,73 @@ fn judged_by_rooms(measure: &EvaluatedMeasure) -> bool {
     measure.room_pairs.is_some() && measure.pairs.iter().all(|p| p.same_home())
 }
 
+/// A measure's top mistakes and top true links (pair indices), judged at
+/// the page's granularity ([`judged_by_rooms`]).
+fn choose(measure: &EvaluatedMeasure) -> (Vec<usize>, Vec<usize>) {
+    let by_rooms = judged_by_rooms(measure);
+    // Each pair's truth at the page's granularity: Some(true) a true
+    // link, Some(false) a mistake, None not judged (another home on a
+    // room page).
+    let mut same_room: Vec<Option<bool>> = vec![None; measure.pairs.len()];
+    if let Some(room_pairs) = &measure.room_pairs {
+        for (p, &k) in room_pairs.pairs.iter().zip(&room_pairs.of_pair) {
+            same_room[k] = Some(p.same_home());
+        }
+    }
+    let verdict = |k: usize| -> Option<bool> {
+        if by_rooms {
+            same_room[k]
+        } else {
+            Some(measure.pairs[k].same_home())
+        }
+    };
+    let mut mistakes = Vec::new();
+    let mut true_links = Vec::new();
+    for k in ranked(&measure.pairs.iter().map(|p| p.score).collect::<Vec<_>>()) {
+        let k = k as usize;
+        match verdict(k) {
+            Some(false) if mistakes.len() < MISTAKES_SHOWN => mistakes.push(k),
+            Some(true) if true_links.len() < TRUE_LINKS_SHOWN => true_links.push(k),
+            _ => {}
+        }
+        if mistakes.len() == MISTAKES_SHOWN && true_links.len() == TRUE_LINKS_SHOWN {
+            break;
+        }
+    }
+    (mistakes, true_links)
+}
+
 /// Writes `why_<measure>.html` for every measure and the pictures they
 /// show (under `why/`); returns the pages for the index's links.
 pub fn write_pages(inputs: &WhyInputs<'_>) -> Result<Vec<SubPage>> {
     let folder = inputs.out_dir.join("why");
     std::fs::create_dir_all(&folder).with_context(|| format!("creating {}", folder.display()))?;
-    let ranks: Vec<Ranks> = inputs
+    // First each measure's chosen pairs (one ranking held at a time), then
+    // every measure's score and rank of every chosen pair.
+    let chosen: Vec<(Vec<usize>, Vec<usize>)> = inputs.evaluated.iter().map(choose).collect();
+    let mut shown: Vec<PairId> = inputs
         .evaluated
         .iter()
-        .map(|m| Ranks::of(&m.pairs.iter().map(|p| p.score).collect::<Vec<_>>()))
+        .zip(&chosen)
+        .flat_map(|(m, (a, b))| a.iter().chain(b).map(|&k| m.pair_ids[k]))
         .collect();
-    let index_of: Vec<HashMap<PairId, usize>> = inputs
+    shown.sort_unstable();
+    shown.dedup();
+    let scores_of_shown: Vec<HashMap<PairId, (f64, usize)>> = inputs
         .evaluated
         .iter()
         .map(|m| {
-            m.pair_ids
+            let found: Vec<(PairId, usize)> = shown
                 .iter()
-                .enumerate()
-                .map(|(k, &p)| (p, k))
+                .filter_map(|&pair| index_of(&m.pair_ids, pair).map(|k| (pair, k)))
+                .collect();
+            let scores: Vec<f64> = m.pairs.iter().map(|p| p.score).collect();
+            let wanted: Vec<usize> = found.iter().map(|&(_, k)| k).collect();
+            let ranks = ranks_of(&scores, &wanted);
+            found
+                .iter()
+                .zip(ranks)
+                .map(|(&(pair, k), rank)| (pair, (scores[k], rank)))
                 .collect()
         })
         .collect();
@@ -91,34 +162,7 @@ pub fn write_pages(inputs: &WhyInputs<'_>) -> Result<Vec<SubPage>> {
     let mut pages = Vec::new();
     for (m, measure) in inputs.evaluated.iter().enumerate() {
         let by_rooms = judged_by_rooms(measure);
-        // Each pair's truth at the page's granularity: Some(true) a true
-        // link, Some(false) a mistake, None not judged (another home on a
-        // room page).
-        let mut same_room: Vec<Option<bool>> = vec![None; measure.pairs.len()];
-        if let Some(room_pairs) = &measure.room_pairs {
-            for (p, &k) in room_pairs.pairs.iter().zip(&room_pairs.of_pair) {
-                same_room[k] = Some(p.same_home());
-            }
-        }
-        let verdict = |k: usize| -> Option<bool> {
-            if by_rooms {
-                same_room[k]
-            } else {
-                Some(measure.pairs[k].same_home())
-            }
-        };
-        let mut mistakes = Vec::new();
-        let mut true_links = Vec::new();
-        for &k in &ranks[m].order {
-            match verdict(k) {
-                Some(false) if mistakes.len() < MISTAKES_SHOWN => mistakes.push(k),
-                Some(true) if true_links.len() < TRUE_LINKS_SHOWN => true_links.push(k),
-                _ => {}
-            }
-            if mistakes.len() == MISTAKES_SHOWN && true_links.len() == TRUE_LINKS_SHOWN {
-                break;
-            }
-        }
+        let (mistakes, true_links) = &chosen[m];
         let unit = if by_rooms { "rooms" } else { "homes" };
         let title = format!("{}: its worst mistakes and best links", measure.label);
         let mut page = html::head(&title);
@@ -132,7 +176,7 @@ pub fn write_pages(inputs: &WhyInputs<'_>) -> Result<Vec<SubPage>> {
             &unit[..unit.len() - 1],
             html::escape(&measure.label)
         );
-        for (heading, chosen) in [("Mistakes", &mistakes), ("True links", &true_links)] {
+        for (heading, chosen) in [("Mistakes", mistakes), ("True links", true_links)] {
             let _ = writeln!(page, "<h2>{heading}</h2>");
             if chosen.is_empty() {
                 let _ = writeln!(page, "<p>None among the ranked pairs.</p>");
@@ -154,10 +198,12 @@ pub fn write_pages(inputs: &WhyInputs<'_>) -> Result<Vec<SubPage>> {
                     html::escape(&file),
                     pair.lo().0,
                     pair.hi().0,
-                    html::escape(&describe(inputs, pair, ranks[m].rank_of[k]))
+                    html::escape(&describe(inputs, pair, scores_of_shown[m][&pair].1))
                 );
                 page.push_str(&html::markdown_to_html(&score_table(
-                    inputs, &ranks, &index_of, pair,
+                    inputs,
+                    &scores_of_shown,
+                    pair,
                 )));
             }
         }
@@ -203,20 +249,17 @@ fn describe(inputs: &WhyInputs<'_>, pair: PairId, rank: usize) -> String {
 /// Every measure's score and rank for one pair, as a Markdown table.
 fn score_table(
     inputs: &WhyInputs<'_>,
-    ranks: &[Ranks],
-    index_of: &[HashMap<PairId, usize>],
+    scores_of_shown: &[HashMap<PairId, (f64, usize)>],
     pair: PairId,
 ) -> String {
     let mut table = String::from("| measure | score | rank | of |\n|---|---|---|---|\n");
     for (m, measure) in inputs.evaluated.iter().enumerate() {
-        match index_of[m].get(&pair) {
-            Some(&k) => {
+        match scores_of_shown[m].get(&pair) {
+            Some(&(score, rank)) => {
                 let _ = writeln!(
                     table,
-                    "| {} | {:.4} | {} | {} |",
+                    "| {} | {score:.4} | {rank} | {} |",
                     measure.label,
-                    measure.pairs[k].score,
-                    ranks[m].rank_of[k],
                     measure.pairs.len()
                 );
             }
@@ -304,5 +347,29 @@ fn draw_line(picture: &mut RgbImage, from: (f64, f64), to: (f64, f64), colour: R
         if x >= 0.0 && y >= 0.0 && x < width && y < height {
             picture.put_pixel(x as u32, y as u32, colour);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranks_follow_the_scores_with_ties_in_pair_order() {
+        // Scores 0.2, 0.9, 0.5, 0.9, -inf: ranked 1, 3, 2, 0, 4 by hand.
+        let scores = [0.2, 0.9, 0.5, 0.9, f64::NEG_INFINITY];
+        assert_eq!(ranked(&scores), vec![1, 3, 2, 0, 4]);
+        assert_eq!(ranks_of(&scores, &[0, 1, 2, 3, 4]), vec![4, 1, 3, 2, 5]);
+        assert_eq!(ranks_of(&scores, &[3]), vec![2]);
+    }
+
+    #[test]
+    fn pairs_are_found_in_sorted_and_unsorted_lists() {
+        let pair = |a, b| PairId::new(dataset::ImageId(a), dataset::ImageId(b)).expect("distinct");
+        let sorted = [pair(0, 1), pair(0, 5), pair(2, 3)];
+        assert_eq!(index_of(&sorted, pair(0, 5)), Some(1));
+        assert_eq!(index_of(&sorted, pair(1, 5)), None);
+        let unsorted = [pair(2, 3), pair(0, 1)];
+        assert_eq!(index_of(&unsorted, pair(0, 1)), Some(1));
     }
 }
