@@ -46,7 +46,8 @@ fn write_folder(dir: &Path, toml: &str, table: &str, images: &[&str]) {
     }
 }
 
-fn load_with(toml: &str, table: &str) -> Result<Dataset, DatasetError> {
+/// A folder with `toml`, `table` and the three images the good table names.
+fn folder_with(toml: &str, table: &str) -> tempfile::TempDir {
     let dir = tempfile::tempdir().expect("tempdir");
     write_folder(
         dir.path(),
@@ -54,7 +55,16 @@ fn load_with(toml: &str, table: &str) -> Result<Dataset, DatasetError> {
         table,
         &["img/0.png", "img/1.png", "img/2.png"],
     );
-    Dataset::load(dir.path())
+    dir
+}
+
+/// The good dataset's folder.
+fn good_folder() -> tempfile::TempDir {
+    folder_with(GOOD_TOML, GOOD_TABLE)
+}
+
+fn load_with(toml: &str, table: &str) -> Result<Dataset, DatasetError> {
+    Dataset::load(folder_with(toml, table).path())
 }
 
 fn table_error(result: Result<Dataset, DatasetError>) -> (u64, String, String) {
@@ -71,13 +81,7 @@ fn table_error(result: Result<Dataset, DatasetError>) -> (u64, String, String) {
 
 #[test]
 fn good_dataset_loads_and_round_trips() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    write_folder(
-        dir.path(),
-        GOOD_TOML,
-        GOOD_TABLE,
-        &["img/0.png", "img/1.png", "img/2.png"],
-    );
+    let dir = good_folder();
     let ds = Dataset::load(dir.path()).expect("valid dataset");
     assert_eq!(ds.images.len(), 3);
     assert_eq!(ds.home_of(ImageId(2)), "b");
@@ -301,13 +305,7 @@ fn unknown_key_and_bad_camera_are_refused() {
 
 #[test]
 fn wrong_image_size_and_format_are_refused_on_read() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    write_folder(
-        dir.path(),
-        GOOD_TOML,
-        GOOD_TABLE,
-        &["img/0.png", "img/1.png", "img/2.png"],
-    );
+    let dir = good_folder();
     image::GrayImage::new(9, 4)
         .save(dir.path().join("img/1.png"))
         .expect("png");
@@ -520,13 +518,7 @@ fn png_header_only(width: u32, height: u32) -> Vec<u8> {
 
 #[test]
 fn a_huge_image_is_refused_from_its_header_before_decoding() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    write_folder(
-        dir.path(),
-        GOOD_TOML,
-        GOOD_TABLE,
-        &["img/0.png", "img/1.png", "img/2.png"],
-    );
+    let dir = good_folder();
     fs::write(
         dir.path().join("img/1.png"),
         png_header_only(20_000, 20_000),
@@ -546,13 +538,7 @@ fn a_huge_image_is_refused_from_its_header_before_decoding() {
 
 #[test]
 fn training_runs_can_come_from_another_dataset() {
-    let evaluated = tempfile::tempdir().expect("tempdir");
-    write_folder(
-        evaluated.path(),
-        GOOD_TOML,
-        GOOD_TABLE,
-        &["img/0.png", "img/1.png", "img/2.png"],
-    );
+    let evaluated = good_folder();
     let training = tempfile::tempdir().expect("tempdir");
     let training_toml = GOOD_TOML
         .replace("name = \"tiny\"", "name = \"homes\"")
