@@ -119,6 +119,18 @@ pub enum HomesimPreset {
     Tiny,
 }
 
+impl EvalConfig {
+    /// The seeds RANSAC's poses are estimated with on `pairs` evaluation
+    /// pairs ([`RansacSection::pose_seeds_for`]); 1 without RANSAC.
+    pub fn ransac_pose_seeds(&self, pairs: usize) -> usize {
+        if self.measures.contains(&MeasureKind::Ransac) {
+            self.ransac.pose_seeds_for(pairs as u64)
+        } else {
+            1
+        }
+    }
+}
+
 impl HomesimPreset {
     fn config(self) -> homesim::HomesimConfig {
         match self {

@@ -7,8 +7,10 @@
 //! caches, progress bars and reports; the stage crates do the work.
 
 pub mod cache;
+pub mod checks;
 pub mod commands;
 pub mod config;
+pub mod measures;
 pub mod pipeline;
 pub mod progress;
 pub mod report;

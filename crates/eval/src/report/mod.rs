@@ -15,6 +15,8 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
+pub use crate::stages::evaluation::MeasureSummary;
+
 /// Every reproducible number of a run (`summary.json`).
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
@@ -100,31 +102,6 @@ pub struct ThresholdChoice {
     pub chosen_rad: f64,
     /// The sweep's rows, as the pose crate reports them.
     pub sweep: serde_json::Value,
-}
-
-/// The evaluation of one measure.
-#[derive(Clone, Debug, Serialize)]
-pub struct MeasureSummary {
-    /// `Features`, `RANSAC`, `LUT128`, …
-    pub label: String,
-    /// The metrics (home recognition and pose success).
-    pub metrics: metrics::MetricsSummary,
-    /// Room recognition within homes, with room labels: the same metrics
-    /// over the pairs of one home whose images both have a room, "correct"
-    /// meaning the same room.
-    pub rooms: Option<metrics::MetricsSummary>,
-    /// Pairs for which the measure had no pose (too few correspondences or
-    /// no model), for measures that estimate poses.
-    pub pairs_without_pose: Option<u64>,
-    /// Pose success of same-home pairs by camera distance, for measures
-    /// that estimate poses.
-    pub pose_by_distance: Option<Vec<write::PoseSuccessBin>>,
-    /// Reliability, Brier score and log-loss, for measures whose
-    /// similarity is a probability.
-    pub calibration: Option<write::MeasureCalibration>,
-    /// The prior of a same-place probability: the training run's, and the
-    /// one used.
-    pub same_place_prior: Option<crate::stages::scoring::PriorChoice>,
 }
 
 /// Our onset ordering against the chapter's (Table 4.2).

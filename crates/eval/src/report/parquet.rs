@@ -2,7 +2,8 @@
 //! ground truth and every pairwise measure's score, similarity and
 //! estimated θ (null where the measure has no pose), written with polars so
 //! that `polars.read_parquet("pairs.parquet")` or pandas loads it in Python.
-//! FAB-MAP's pairs (a different set) go to `fabmap_pairs.parquet`.
+//! A sequence measure's pairs (a different set) go to a file of their own:
+//! FAB-MAP's to `fabmap_pairs.parquet`.
 
 use std::path::Path;
 
@@ -10,16 +11,17 @@ use anyhow::{Result, anyhow};
 use dataset::{Dataset, PairId};
 use polars::prelude::*;
 
-use super::write::EvaluatedMeasure;
-use crate::stages::scoring::PairTruth;
+use crate::stages::evaluation::MeasureEvaluation;
+use crate::stages::ground_truth::PairTruth;
 
 /// Writes the per-pair tables atomically.
 pub fn write_pairs(
     path: &Path,
     dataset: &Dataset,
     truth: &[PairTruth],
-    measures: &[EvaluatedMeasure],
+    evaluations: &[MeasureEvaluation],
 ) -> Result<()> {
+    let measures = evaluations.iter().map(|e| &e.measure);
     let pairs: Vec<PairId> = truth.iter().map(|t| t.pair).collect();
     let mut columns = pair_columns(dataset, &pairs);
     columns.push(column(
@@ -34,29 +36,33 @@ pub fn write_pairs(
         "baseline_m",
         truth.iter().map(|t| t.baseline_m).collect(),
     ));
-    for m in measures {
-        let Some((similarity, theta)) = &m.columns else {
-            continue;
-        };
+    let (own, evaluation): (Vec<_>, Vec<_>) = measures.partition(|m| m.own_pairs);
+    for m in evaluation {
         let name = m.label.to_lowercase().replace('-', "_");
         columns.push(column(
             &format!("{name}_score"),
             m.pairs.iter().map(|p| p.score).collect(),
         ));
-        columns.push(column(&format!("{name}_similarity"), similarity.clone()));
+        columns.push(column(&format!("{name}_similarity"), m.similarity.clone()));
         columns.push(Column::new(
             format!("{name}_theta_rad").into(),
-            theta.clone(),
+            m.theta_rad.clone(),
         ));
     }
     write_frame(path, columns)?;
-    if let Some(fabmap) = measures.iter().find(|m| m.columns.is_none()) {
-        let mut columns = pair_columns(dataset, &fabmap.pair_ids);
+    // A sequence measure's pairs are its own: a file of their own, with its
+    // probability as `<name>_p`.
+    for m in own {
+        let name = m.label.to_lowercase().replace('-', "");
+        let mut columns = pair_columns(dataset, &m.pair_ids);
         columns.push(column(
-            "fabmap_p",
-            fabmap.pairs.iter().map(|p| p.score).collect(),
+            &format!("{name}_p"),
+            m.pairs.iter().map(|p| p.score).collect(),
         ));
-        write_frame(&path.with_file_name("fabmap_pairs.parquet"), columns)?;
+        write_frame(
+            &path.with_file_name(format!("{name}_pairs.parquet")),
+            columns,
+        )?;
     }
     Ok(())
 }

@@ -3,22 +3,9 @@
 
 use std::fmt::Write;
 
-use serde::Serialize;
+use crate::stages::PerPairTiming;
 
 use super::{CHAPTER, MeasureSummary, Summary};
-
-/// Time per pair of one measure (or of matching), measured in the run.
-#[derive(Clone, Debug, Serialize)]
-pub struct PerPairTiming {
-    /// What was timed.
-    pub label: String,
-    /// Pairs timed.
-    pub pairs: u64,
-    /// Mean time per pair, microseconds.
-    pub mean_us: f64,
-    /// Median time per pair, microseconds.
-    pub median_us: f64,
-}
 
 fn chapter_row(label: &str) -> Option<&'static (&'static str, u64, &'static str, &'static str)> {
     CHAPTER.iter().find(|row| row.0 == label)
@@ -257,7 +244,7 @@ fn protocol_note(out: &mut String, summary: &Summary) {
 /// Pose success of same-home pairs by camera distance: meaningful on any
 /// dataset, also one without cross-home pairs (where the pose ROC is not).
 fn pose_distance_table(out: &mut String, all: &[&MeasureSummary], summary: &Summary) {
-    let measures: Vec<(&str, &Vec<super::write::PoseSuccessBin>)> = all
+    let measures: Vec<(&str, &Vec<crate::stages::evaluation::PoseSuccessBin>)> = all
         .iter()
         .filter_map(|m| {
             m.pose_by_distance
@@ -279,7 +266,7 @@ fn pose_distance_table(out: &mut String, all: &[&MeasureSummary], summary: &Summ
          RANSAC seeds (`[ransac] pose_seeds`); the LUT measures do not depend on a seed.\n",
         summary.dataset.protocol.ransac_pose_seeds
     );
-    let range = |b: &super::write::PoseSuccessBin| match b.to_m {
+    let range = |b: &crate::stages::evaluation::PoseSuccessBin| match b.to_m {
         Some(to) => format!("{}–{} m", b.from_m, to),
         None => format!("≥ {} m", b.from_m),
     };
@@ -460,37 +447,4 @@ fn calibration_table(out: &mut String, all: &[&MeasureSummary], radius_m: f64) {
         let _ = writeln!(out, "| {label} | {} |", cells.join(" | "));
     }
     let _ = writeln!(out);
-}
-
-impl PerPairTiming {
-    /// The mean and median of per-pair times in microseconds.
-    pub fn of(label: &str, times_us: &[f64]) -> Self {
-        let mut sorted = times_us.to_vec();
-        sorted.sort_by(f64::total_cmp);
-        let median = match sorted.len() {
-            0 => 0.0,
-            n if n % 2 == 1 => sorted[n / 2],
-            n => 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]),
-        };
-        Self {
-            label: label.to_string(),
-            pairs: sorted.len() as u64,
-            mean_us: sorted.iter().sum::<f64>() / sorted.len().max(1) as f64,
-            median_us: median,
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn mean_and_median_by_hand() {
-        let t = PerPairTiming::of("x", &[4.0, 1.0, 3.0, 2.0]);
-        assert_eq!((t.pairs, t.mean_us, t.median_us), (4, 2.5, 2.5));
-        let t = PerPairTiming::of("x", &[5.0, 1.0, 3.0]);
-        assert_eq!(t.median_us, 3.0);
-        assert_eq!(PerPairTiming::of("x", &[]).pairs, 0);
-    }
 }

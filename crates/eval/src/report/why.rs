@@ -14,11 +14,11 @@ use dataset::{BearingPair, PairId};
 use image::{Rgb, RgbImage};
 
 use super::html::{self, SubPage};
-use super::write::EvaluatedMeasure;
+use crate::measures::ransac::RansacMeasure;
 use crate::stages::dataset_stage::PreparedDataset;
+use crate::stages::evaluation::{EvaluatedMeasure, MeasureEvaluation};
 use crate::stages::features_stage::ImageFeatures;
 use crate::stages::matching_stage;
-use crate::stages::scoring::RansacMeasure;
 
 /// Mistakes shown per measure.
 pub const MISTAKES_SHOWN: usize = 4;
@@ -37,8 +37,8 @@ pub struct WhyInputs<'a> {
     pub matching: &'a correspondences::MatchConfig,
     /// The RANSAC measure, whose inliers are drawn.
     pub ransac: Option<&'a RansacMeasure>,
-    /// Every measure's evaluated pairs.
-    pub evaluated: &'a [EvaluatedMeasure],
+    /// Every measure evaluated.
+    pub evaluations: &'a [MeasureEvaluation],
 }
 
 /// The pair indices of `scores` from the most similar down (ties keep
@@ -131,18 +131,25 @@ pub fn write_pages(inputs: &WhyInputs<'_>) -> Result<Vec<SubPage>> {
     std::fs::create_dir_all(&folder).with_context(|| format!("creating {}", folder.display()))?;
     // First each measure's chosen pairs (one ranking held at a time), then
     // every measure's score and rank of every chosen pair.
-    let chosen: Vec<(Vec<usize>, Vec<usize>)> = inputs.evaluated.iter().map(choose).collect();
-    let mut shown: Vec<PairId> = inputs
-        .evaluated
+    let chosen: Vec<(Vec<usize>, Vec<usize>)> = inputs
+        .evaluations
         .iter()
+        .map(|e| &e.measure)
+        .map(choose)
+        .collect();
+    let mut shown: Vec<PairId> = inputs
+        .evaluations
+        .iter()
+        .map(|e| &e.measure)
         .zip(&chosen)
         .flat_map(|(m, (a, b))| a.iter().chain(b).map(|&k| m.pair_ids[k]))
         .collect();
     shown.sort_unstable();
     shown.dedup();
     let scores_of_shown: Vec<HashMap<PairId, (f64, usize)>> = inputs
-        .evaluated
+        .evaluations
         .iter()
+        .map(|e| &e.measure)
         .map(|m| {
             let found: Vec<(PairId, usize)> = shown
                 .iter()
@@ -160,7 +167,7 @@ pub fn write_pages(inputs: &WhyInputs<'_>) -> Result<Vec<SubPage>> {
         .collect();
     let mut drawn: HashMap<PairId, String> = HashMap::new();
     let mut pages = Vec::new();
-    for (m, measure) in inputs.evaluated.iter().enumerate() {
+    for (m, measure) in inputs.evaluations.iter().map(|e| &e.measure).enumerate() {
         let by_rooms = judged_by_rooms(measure);
         let (mistakes, true_links) = &chosen[m];
         let unit = if by_rooms { "rooms" } else { "homes" };
@@ -253,7 +260,7 @@ fn score_table(
     pair: PairId,
 ) -> String {
     let mut table = String::from("| measure | score | rank | of |\n|---|---|---|---|\n");
-    for (m, measure) in inputs.evaluated.iter().enumerate() {
+    for (m, measure) in inputs.evaluations.iter().map(|e| &e.measure).enumerate() {
         match scores_of_shown[m].get(&pair) {
             Some(&(score, rank)) => {
                 let _ = writeln!(

@@ -3,429 +3,25 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{Context, Result, anyhow};
-use correspondences::Match;
-use dataset::{Dataset, ImageId, PairId};
-use metrics::{HomeId, Poses, ScoredPair};
+use anyhow::{Context, Result};
+use dataset::{Dataset, ImageId};
 
 use super::figures::{
     self, ConnectivityFigure, Curve, HeatMapFigure, HistogramFigure, Link, RocFigure,
 };
 use super::html::{self, PageFigure};
-use super::tables::{self, PerPairTiming};
-use super::{DatasetSummary, MeasureSummary, RunSummary, Summary, ThresholdChoice};
+use super::tables;
+use super::{
+    DatasetSummary, LutTableSummary, MeasureSummary, RunSummary, Summary, ThresholdChoice,
+};
 use crate::config::LoadedConfig;
-use crate::stages::StageLog;
+use crate::measures::Learned;
 use crate::stages::dataset_stage::PreparedDataset;
-use crate::stages::fabmap_stage::FabmapResult;
+use crate::stages::evaluation::{self, MeasureEvaluation};
 use crate::stages::features_stage::ImageFeatures;
-use crate::stages::scoring::{MeasureScores, PairTruth, home_names};
-use crate::stages::training_stage::SweepResult;
-
-/// One measure's pairs, ready for the metrics.
-pub struct EvaluatedMeasure {
-    /// `Features`, `RANSAC`, `LUT128`, …
-    pub label: String,
-    /// Whether pose success is evaluated.
-    pub poses: Poses,
-    /// The evaluated pairs.
-    pub pair_ids: Vec<PairId>,
-    /// Their scores and correctness, index-aligned with `pair_ids`.
-    pub pairs: Vec<ScoredPair>,
-    /// Room recognition within homes: the pairs of one home whose images
-    /// both have a room, with room indices in place of home indices (and
-    /// no pose correctness: pose success is the home tables'); `None`
-    /// without room labels.
-    pub room_pairs: Option<RoomPairs>,
-    /// Per pair, the chapter's similarity and the estimated θ (pairwise
-    /// measures only), for `pairs.parquet`.
-    pub columns: Option<(Vec<f64>, Vec<Option<f64>>)>,
-    /// Pairs without a pose estimate (pose measures only).
-    pub pairs_without_pose: Option<u64>,
-    /// Pose success of same-home pairs by camera distance (pose measures only).
-    pub pose_by_distance: Option<Vec<PoseSuccessBin>>,
-    /// How well the similarity predicts "same home" and "same place", for
-    /// measures whose similarity is a probability.
-    pub calibration: Option<MeasureCalibration>,
-    /// The prior of a same-place probability.
-    pub prior: Option<crate::stages::scoring::PriorChoice>,
-}
-
-/// The upper ends of the distance bins of the pose-success table, metres
-/// (the last bin is open).
-pub const POSE_DISTANCE_BINS_M: [f64; 3] = [1.0, 2.0, 4.0];
-
-/// Pose success of the same-home pairs whose cameras are in one distance bin.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct PoseSuccessBin {
-    /// Lower end of the bin, metres.
-    pub from_m: f64,
-    /// Upper end, metres (`None`: open).
-    pub to_m: Option<f64>,
-    /// Same-home pairs in the bin.
-    pub pairs: u64,
-    /// Of them, pairs whose estimated θ is within the pose-success threshold
-    /// (a pair without a pose counts as a failure).
-    pub correct: u64,
-    /// The fewest and most correct pairs over the measure's seeds, for a
-    /// measure estimated with several (RANSAC on small datasets).
-    pub correct_over_seeds: Option<(u64, u64)>,
-}
-
-impl PoseSuccessBin {
-    /// The bins of same-home pairs given as (distance, pose correct).
-    pub fn table(pairs: impl Iterator<Item = (f64, bool)>) -> Vec<Self> {
-        let mut bins: Vec<Self> = std::iter::once(0.0)
-            .chain(POSE_DISTANCE_BINS_M)
-            .enumerate()
-            .map(|(k, from_m)| Self {
-                from_m,
-                to_m: POSE_DISTANCE_BINS_M.get(k).copied(),
-                pairs: 0,
-                correct: 0,
-                correct_over_seeds: None,
-            })
-            .collect();
-        for (distance, correct) in pairs {
-            let k = POSE_DISTANCE_BINS_M
-                .iter()
-                .position(|&to| distance < to)
-                .unwrap_or(POSE_DISTANCE_BINS_M.len());
-            bins[k].pairs += 1;
-            bins[k].correct += u64::from(correct);
-        }
-        bins
-    }
-}
-
-/// The calibration of a probabilistic measure's similarity against the two
-/// events it could be read as predicting.
-#[derive(Clone, Debug, serde::Serialize)]
-pub struct MeasureCalibration {
-    /// Against "the two images are of the same home".
-    pub same_home: metrics::Calibration,
-    /// Against "same home, cameras within `same_place_radius_m`", over the
-    /// pairs that are either that or another place (`MetricsConfig::same_place`).
-    pub same_place: metrics::Calibration,
-    /// The same-place calibration of the pairs within each home, then of
-    /// the pairs across homes (`"across homes"`), where there are any.
-    pub same_place_by_home: Vec<(String, metrics::Calibration)>,
-}
-
-/// One pair as the calibration sees it: its probability, the homes of its
-/// two images and the distance between the cameras.
-struct CalibratedPair {
-    probability: f64,
-    homes: (u16, u16),
-    distance_m: f64,
-}
-
-impl MeasureCalibration {
-    /// The calibration of the pairs' probabilities.
-    fn of(
-        pairs: &[CalibratedPair],
-        home_names: &[String],
-        config: &metrics::MetricsConfig,
-    ) -> Result<Self> {
-        let bins = config.calibration_bins;
-        let same_home: Vec<bool> = pairs.iter().map(|p| p.homes.0 == p.homes.1).collect();
-        let probabilities: Vec<f64> = pairs.iter().map(|p| p.probability).collect();
-        let place = |keep: &dyn Fn(&CalibratedPair) -> bool| -> (Vec<f64>, Vec<bool>) {
-            pairs
-                .iter()
-                .filter(|p| keep(p))
-                .filter_map(|p| {
-                    let event = config.same_place(p.homes.0 == p.homes.1, p.distance_m)?;
-                    Some((p.probability, event))
-                })
-                .unzip()
-        };
-        let (place_probabilities, same_place) = place(&|_| true);
-        let mut by_home = Vec::new();
-        let groups = (0..home_names.len())
-            .map(|h| (home_names[h].clone(), Some(h as u16)))
-            .chain([("across homes".to_string(), None)]);
-        for (name, home) in groups {
-            let (p, event) = place(&|pair| match home {
-                Some(h) => pair.homes == (h, h),
-                None => pair.homes.0 != pair.homes.1,
-            });
-            if !p.is_empty() {
-                by_home.push((name, metrics::calibration(&p, &event, bins)?));
-            }
-        }
-        Ok(Self {
-            same_home: metrics::calibration(&probabilities, &same_home, bins)?,
-            same_place: metrics::calibration(&place_probabilities, &same_place, bins)?,
-            same_place_by_home: by_home,
-        })
-    }
-}
-
-impl EvaluatedMeasure {
-    /// A pairwise measure on the evaluation pairs.
-    /// `reseeded` holds the same measure's scores under other seeds (its
-    /// poses' spread enters the pose-success table).
-    pub fn from_pairwise(
-        scores: &MeasureScores,
-        truth: &[PairTruth],
-        home_names: &[String],
-        config: &metrics::MetricsConfig,
-        reseeded: &[MeasureScores],
-    ) -> Result<Self> {
-        let pose_threshold_rad = config.pose_success_threshold_rad;
-        let pairs: Vec<ScoredPair> = scores
-            .scores
-            .iter()
-            .zip(truth)
-            .map(|(s, t)| ScoredPair {
-                score: s.rank_score,
-                home_i: HomeId(t.home_i),
-                home_j: HomeId(t.home_j),
-                pose_correct: if scores.estimates_pose && t.home_i == t.home_j {
-                    s.theta_rad.map(|theta| {
-                        metrics::pose_success(theta, t.pose.theta_rad, pose_threshold_rad)
-                    })
-                } else {
-                    None
-                },
-            })
-            .collect();
-        let room_pairs = room_pairs(pairs.iter().zip(truth).map(|(p, t)| {
-            let rooms = (t.home_i == t.home_j).then_some((t.room_i, t.room_j));
-            (p, rooms)
-        }));
-        let calibration = scores
-            .similarity_is_probability
-            .then(|| {
-                let pairs: Vec<CalibratedPair> = scores
-                    .scores
-                    .iter()
-                    .zip(truth)
-                    .map(|(s, t)| CalibratedPair {
-                        probability: s.similarity,
-                        homes: (t.home_i, t.home_j),
-                        distance_m: t.baseline_m,
-                    })
-                    .collect();
-                MeasureCalibration::of(&pairs, home_names, config)
-            })
-            .transpose()
-            .with_context(|| format!("calibrating {}", scores.label))?;
-        let pose_table = |scores: &MeasureScores| {
-            PoseSuccessBin::table(
-                scores
-                    .scores
-                    .iter()
-                    .zip(truth)
-                    .filter(|(_, t)| t.home_i == t.home_j)
-                    .map(|(s, t)| {
-                        let correct = s.theta_rad.is_some_and(|theta| {
-                            metrics::pose_success(theta, t.pose.theta_rad, pose_threshold_rad)
-                        });
-                        (t.baseline_m, correct)
-                    }),
-            )
-        };
-        let pose_by_distance = scores.estimates_pose.then(|| {
-            let mut bins = pose_table(scores);
-            if !reseeded.is_empty() {
-                let others: Vec<Vec<PoseSuccessBin>> = reseeded.iter().map(pose_table).collect();
-                for (k, bin) in bins.iter_mut().enumerate() {
-                    let counts = others.iter().map(|o| o[k].correct).chain([bin.correct]);
-                    let (low, high) =
-                        counts.fold((u64::MAX, 0), |(lo, hi), c| (lo.min(c), hi.max(c)));
-                    bin.correct_over_seeds = Some((low, high));
-                }
-            }
-            bins
-        });
-        Ok(Self {
-            label: scores.label.clone(),
-            pose_by_distance,
-            poses: if scores.estimates_pose {
-                Poses::Estimated
-            } else {
-                Poses::NotEstimated
-            },
-            pair_ids: truth.iter().map(|t| t.pair).collect(),
-            pairs,
-            room_pairs,
-            columns: Some((
-                scores.scores.iter().map(|s| s.similarity).collect(),
-                scores.scores.iter().map(|s| s.theta_rad).collect(),
-            )),
-            pairs_without_pose: scores.estimates_pose.then(|| {
-                scores
-                    .scores
-                    .iter()
-                    .filter(|s| s.theta_rad.is_none())
-                    .count() as u64
-            }),
-            calibration,
-            prior: scores.prior,
-        })
-    }
-
-    /// FAB-MAP on every pair of its sequence; its `p(L_j | Z_i)` is a
-    /// probability, so it is calibrated too.
-    pub fn from_fabmap(
-        result: &FabmapResult,
-        dataset: &Dataset,
-        config: &metrics::MetricsConfig,
-    ) -> Result<Self> {
-        let homes = home_names(dataset);
-        let home = |id: ImageId| {
-            HomeId(
-                homes
-                    .iter()
-                    .position(|h| h == dataset.home_of(id))
-                    .expect("listed home") as u16,
-            )
-        };
-        let pairs: Vec<ScoredPair> = result
-            .pairs
-            .iter()
-            .zip(&result.scores)
-            .map(|(p, &score)| ScoredPair {
-                score,
-                home_i: home(p.lo()),
-                home_j: home(p.hi()),
-                pose_correct: None,
-            })
-            .collect();
-        let rooms = crate::stages::scoring::room_indices(dataset);
-        let room_pairs = room_pairs(pairs.iter().zip(&result.pairs).map(|(scored, p)| {
-            let same_home = dataset.home_of(p.lo()) == dataset.home_of(p.hi());
-            (
-                scored,
-                same_home.then(|| (rooms[p.lo().index()], rooms[p.hi().index()])),
-            )
-        }));
-        let calibrated: Vec<CalibratedPair> = result
-            .pairs
-            .iter()
-            .zip(&result.scores)
-            .map(|(p, &probability)| CalibratedPair {
-                probability,
-                homes: (home(p.lo()).0, home(p.hi()).0),
-                distance_m: dataset
-                    .camera_pose(p.lo())
-                    .distance_m(&dataset.camera_pose(p.hi())),
-            })
-            .collect();
-        let calibration =
-            MeasureCalibration::of(&calibrated, &homes, config).context("calibrating FAB-MAP")?;
-        Ok(Self {
-            label: "FAB-MAP".into(),
-            poses: Poses::NotEstimated,
-            pair_ids: result.pairs.clone(),
-            pairs,
-            room_pairs,
-            columns: None,
-            pairs_without_pose: None,
-            pose_by_distance: None,
-            calibration: Some(calibration),
-            prior: None,
-        })
-    }
-}
-
-/// The pairs of room recognition (see [`EvaluatedMeasure::room_pairs`]).
-#[derive(Clone, Debug)]
-pub struct RoomPairs {
-    /// The pairs, with room indices in place of home indices.
-    pub pairs: Vec<ScoredPair>,
-    /// The index of each among the measure's pairs.
-    pub of_pair: Vec<usize>,
-}
-
-/// The room-recognition pairs of scored pairs, each given with its two
-/// rooms when its images are of one home; `None` when no pair of one home
-/// has rooms on both images.
-fn room_pairs<'a>(
-    pairs: impl Iterator<Item = (&'a ScoredPair, Option<(Option<u16>, Option<u16>)>)>,
-) -> Option<RoomPairs> {
-    let mut within = RoomPairs {
-        pairs: Vec::new(),
-        of_pair: Vec::new(),
-    };
-    for (k, (pair, rooms)) in pairs.enumerate() {
-        if let Some((Some(i), Some(j))) = rooms {
-            within.pairs.push(ScoredPair {
-                home_i: HomeId(i),
-                home_j: HomeId(j),
-                pose_correct: None,
-                ..*pair
-            });
-            within.of_pair.push(k);
-        }
-    }
-    (!within.pairs.is_empty()).then_some(within)
-}
-
-/// The log-likelihood grid of one training pair for the heat map.
-pub struct HeatMap {
-    /// N.
-    pub n: usize,
-    /// `N × N` values, rows θ bins, columns φ bins.
-    pub values: Vec<f64>,
-    /// Ground truth (θ, φ), radians.
-    pub truth: (f64, f64),
-    /// The pair shown.
-    pub pair: PairId,
-    /// Its number of correspondences.
-    pub correspondences: usize,
-}
-
-impl HeatMap {
-    /// The grid of `table` on one pair.
-    pub fn of(
-        table: &lut::LutTable,
-        pair: PairId,
-        matches: &[Match],
-        features: &ImageFeatures,
-        dataset: &Dataset,
-    ) -> Result<Self> {
-        let binning = table.binning();
-        let (bi, bj) = (
-            &features.bearings[pair.lo().index()],
-            &features.bearings[pair.hi().index()],
-        );
-        let binned = matches
-            .iter()
-            .map(|m| {
-                binning.bin_pair(&dataset::BearingPair {
-                    in_i: bi[m.i as usize],
-                    in_j: bj[m.j as usize],
-                })
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        let grid = table.log_likelihood(&binned)?;
-        let n = usize::from(table.n_bins());
-        let truth = dataset::RelativePose::from_world(
-            &dataset.camera_pose(pair.lo()),
-            &dataset.camera_pose(pair.hi()),
-        );
-        // The grid is row-major with index Φ·N + Θ, bin k covering
-        // [k w, (k + 1) w) of (α mod 2π); the figure has θ rows and φ
-        // columns over [-π, π), so transpose and rotate by N/2.
-        let mut values = vec![0.0; n * n];
-        for theta in 0..n {
-            for phi in 0..n {
-                let (row, col) = ((theta + n / 2) % n, (phi + n / 2) % n);
-                values[row * n + col] = grid[phi * n + theta];
-            }
-        }
-        Ok(Self {
-            n,
-            values,
-            truth: (truth.theta_rad, truth.phi_rad),
-            pair,
-            correspondences: matches.len(),
-        })
-    }
-}
+use crate::stages::ground_truth::{PairTruth, home_names, room_names};
+use crate::stages::matching_stage::PairSets;
+use crate::stages::{PerPairTiming, StageLog};
 
 /// Everything the report is made from.
 pub struct ReportInputs<'a> {
@@ -437,35 +33,23 @@ pub struct ReportInputs<'a> {
     pub prepared: &'a PreparedDataset,
     /// Every image's features.
     pub features: &'a ImageFeatures,
-    /// Home names, in confusion-matrix order.
-    pub homes: &'a [String],
+    /// The pair lists and the protocol as applied.
+    pub sets: &'a PairSets,
     /// Ground truth of the evaluation pairs.
     pub truth: &'a [PairTruth],
-    /// Every measure's pairs.
-    pub evaluated: &'a [EvaluatedMeasure],
-    /// The RANSAC threshold sweep.
-    pub sweep: Option<&'a SweepResult>,
-    /// Training pairs matched.
-    pub training_pairs: u64,
-    /// The pair fraction and FAB-MAP's k as applied.
-    pub protocol: &'a crate::stages::matching_stage::Protocol,
-    /// The RANSAC measure, if it ran (its inliers are drawn on the pages
-    /// of mistakes).
-    pub ransac: Option<&'a crate::stages::scoring::RansacMeasure>,
-    /// Time per pair of matching and of each measure.
-    pub timings: &'a [PerPairTiming],
-    /// The LUT heat map, if a LUT measure ran.
-    pub heat_map: Option<&'a HeatMap>,
-    /// The stages so far.
-    pub log: &'a StageLog,
+    /// What training chose (the RANSAC sweep, the LUT tables, the heat map).
+    pub learned: &'a Learned,
+    /// Every measure evaluated, in configuration order.
+    pub evaluations: &'a [MeasureEvaluation],
+    /// Time per pair of matching (each measure's is in its evaluation).
+    pub matching_timing: &'a PerPairTiming,
     /// The dataset's realism figures.
     pub realism: &'a crate::stages::realism::Realism,
-    /// How the training counts fill each LUT table.
-    pub lut_tables: &'a [super::LutTableSummary],
+    /// The stages so far.
+    pub log: &'a StageLog,
 }
 
-/// Evaluates every measure and writes the whole report; returns what
-/// `summary.json` holds.
+/// Writes the whole report; returns what `summary.json` holds.
 pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
     // The report is written into a sibling folder and swapped in whole, so
     // that the folder never mixes two runs (or a run that failed half-way).
@@ -479,44 +63,29 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
     let mut zoom_curves = Vec::new();
     let mut pose_curves = Vec::new();
     let mut room_curves = Vec::new();
-    let rooms = crate::stages::scoring::room_names(dataset);
+    let rooms = room_names(dataset);
     let mut page = Vec::new();
     let positions = placed_positions(dataset);
-    for (series, m) in inputs.evaluated.iter().enumerate() {
-        let evaluation =
-            metrics::evaluate(&m.pairs, inputs.homes.len(), m.poses, &config.evaluation)
-                .map_err(|e| anyhow!("evaluating {}: {e}", m.label))?;
-        if let Some(roc) = &evaluation.home_roc {
-            home_curves.push(Curve {
-                label: m.label.clone(),
-                series,
-                points: thinned(&roc.curve_points(), 1.0, 1.0),
-            });
-            let (fa_max, recall_max) = (
-                config.evaluation.zoom_false_alarm_rate_max,
-                config.evaluation.zoom_recall_max,
-            );
-            zoom_curves.push(Curve {
-                label: m.label.clone(),
-                series,
-                points: thinned(&roc.zoomed(fa_max, recall_max), fa_max, recall_max),
-            });
-        }
-        if let Some(roc) = &evaluation.pose_roc {
-            let (fa_max, recall_max) = (config.evaluation.zoom_false_alarm_rate_max * 10.0, 0.2);
-            pose_curves.push(Curve {
-                label: m.label.clone(),
-                series,
-                points: thinned(&roc.zoomed(fa_max, recall_max), fa_max, recall_max),
-            });
+    for (series, evaluation) in inputs.evaluations.iter().enumerate() {
+        let m = &evaluation.measure;
+        let curves = &evaluation.curves;
+        for (list, points) in [
+            (&mut home_curves, &curves.home),
+            (&mut zoom_curves, &curves.home_zoom),
+            (&mut pose_curves, &curves.pose),
+            (&mut room_curves, &curves.room),
+        ] {
+            if let Some(points) = points {
+                list.push(Curve {
+                    label: m.label.clone(),
+                    series,
+                    points: points.clone(),
+                });
+            }
         }
         // Connectivity graph of the top K links (Fig. 4.2–4.4).
-        let k = evaluation.summary.confusion.k;
-        let links = evaluation
-            .ranking
-            .top_links(k, config.evaluation.link_intensity)
-            .map_err(|e| anyhow!("links of {}: {e}", m.label))?;
-        let drawn: Vec<Link> = links
+        let drawn: Vec<Link> = evaluation
+            .top_links
             .iter()
             .map(|l| {
                 let pair = m.pair_ids[l.pair_index as usize];
@@ -530,7 +99,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             })
             .collect();
         let stem = format!("connectivity_{}", slug(&m.label));
-        let used: Vec<(f64, f64)> = if m.columns.is_none() {
+        let used: Vec<(f64, f64)> = if m.own_pairs {
             let mut images: Vec<ImageId> =
                 m.pair_ids.iter().flat_map(|p| [p.lo(), p.hi()]).collect();
             images.sort_unstable();
@@ -539,7 +108,10 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
         } else {
             evaluation_positions(dataset, &positions)
         };
-        let title = format!("{}: top {} links", m.label, k);
+        let title = format!(
+            "{}: top {} links",
+            m.label, evaluation.summary.metrics.confusion.k
+        );
         figures::save(
             &out.join(&stem),
             (1000, 520),
@@ -554,41 +126,16 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             has_svg: true,
             caption: format!("{title} (red: between homes)"),
         });
-        let room_metrics = match &m.room_pairs {
-            Some(room_pairs) => {
-                let evaluation = metrics::evaluate(
-                    &room_pairs.pairs,
-                    rooms.len(),
-                    Poses::NotEstimated,
-                    &config.evaluation,
-                )
-                .map_err(|e| anyhow!("evaluating {} on rooms: {e}", m.label))?;
-                if let Some(roc) = &evaluation.home_roc {
-                    room_curves.push(Curve {
-                        series,
-                        label: m.label.clone(),
-                        points: thinned(&roc.curve_points(), 1.0, 1.0),
-                    });
-                }
-                Some(evaluation.summary)
-            }
-            None => None,
-        };
-        let summary = MeasureSummary {
-            label: m.label.clone(),
-            metrics: evaluation.summary,
-            rooms: room_metrics,
-            pose_by_distance: m.pose_by_distance.clone(),
-            pairs_without_pose: m.pairs_without_pose,
-            calibration: m.calibration.clone(),
-            same_place_prior: m.prior,
-        };
-        if m.columns.is_none() {
-            fabmap_summary = Some(summary);
+        if m.own_pairs {
+            fabmap_summary = Some(evaluation.summary.clone());
         } else {
-            summaries.push(summary);
+            summaries.push(evaluation.summary.clone());
         }
     }
+    let (home_zoom, pose_zoom) = (
+        evaluation::home_zoom(&config.evaluation),
+        evaluation::pose_zoom(&config.evaluation),
+    );
     for (stem, title, curves, x_max, y_max) in [
         (
             "roc_home",
@@ -601,15 +148,15 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             "roc_home_zoom",
             "Home recognition, zoomed (Fig. 4.5b)",
             &zoom_curves,
-            config.evaluation.zoom_false_alarm_rate_max,
-            config.evaluation.zoom_recall_max,
+            home_zoom.0,
+            home_zoom.1,
         ),
         (
             "roc_pose",
             "Pose success (Fig. 4.6)",
             &pose_curves,
-            config.evaluation.zoom_false_alarm_rate_max * 10.0,
-            0.2,
+            pose_zoom.0,
+            pose_zoom.1,
         ),
         (
             "roc_room",
@@ -638,7 +185,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             caption: title.into(),
         });
     }
-    if let Some(heat) = inputs.heat_map {
+    if let Some(heat) = &inputs.learned.heat_map {
         let title = format!("LUT{} log-likelihood over (θ, φ)", heat.n);
         let caption = format!(
             "{title} of training pair {}–{} ({} correspondences); the cross marks the ground truth",
@@ -662,11 +209,12 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             caption,
         });
     }
-    write_feature_histogram(out, dataset, inputs.features, inputs.homes, &mut page)?;
+    let homes = home_names(dataset);
+    write_feature_histogram(out, dataset, inputs.features, &homes, &mut page)?;
     write_realism_figure(out, inputs.realism, &mut page)?;
     write_reliability_figure(
         out,
-        inputs.evaluated,
+        inputs.evaluations,
         config.evaluation.same_place_radius_m,
         &mut page,
     )?;
@@ -685,30 +233,39 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
         versions: versions(),
         config: serde_json::to_value(config)?,
         dataset: dataset_summary(inputs, rooms),
-        ransac_threshold: inputs.sweep.map(|s| ThresholdChoice {
-            chosen_rad: s.chosen_rad,
-            sweep: serde_json::to_value(s).expect("the sweep serialises"),
-        }),
+        ransac_threshold: inputs
+            .learned
+            .ransac_sweep
+            .as_ref()
+            .map(|s| ThresholdChoice {
+                chosen_rad: s.chosen_rad,
+                sweep: serde_json::to_value(s).expect("the sweep serialises"),
+            }),
         measures: summaries,
         fabmap: fabmap_summary,
         ordering,
         realism: inputs.realism.clone(),
-        lut_tables: inputs.lut_tables.to_vec(),
+        lut_tables: (inputs.learned.lut_tables.iter())
+            .map(|(table, file)| LutTableSummary {
+                n_bins: table.n_bins(),
+                file: file.clone(),
+                occupancy: table.occupancy(),
+            })
+            .collect(),
     };
     let mut json = serde_json::to_string_pretty(&summary)?;
     json.push('\n');
     dataset::write_atomic(&out.join("summary.json"), json.as_bytes())?;
-    let tables = tables::markdown(
-        &summary,
-        inputs.timings,
-        config.evaluation.same_place_radius_m,
-    );
+    let timings: Vec<PerPairTiming> = std::iter::once(inputs.matching_timing.clone())
+        .chain(inputs.evaluations.iter().map(|e| e.timing.clone()))
+        .collect();
+    let tables = tables::markdown(&summary, &timings, config.evaluation.same_place_radius_m);
     dataset::write_atomic(&out.join("tables.md"), tables.as_bytes())?;
     let timings = serde_json::json!({
         "stages": inputs.log.records.iter().map(|r| serde_json::json!({
             "stage": r.name, "seconds": r.seconds, "provenance": format!("{:?}", r.provenance),
         })).collect::<Vec<_>>(),
-        "per_pair": inputs.timings,
+        "per_pair": timings,
         "peak_memory_mib": peak_memory_mib(),
     });
     dataset::write_atomic(
@@ -719,15 +276,15 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
         &out.join("pairs.parquet"),
         dataset,
         inputs.truth,
-        inputs.evaluated,
+        inputs.evaluations,
     )?;
     let pages = super::why::write_pages(&super::why::WhyInputs {
         out_dir: out,
         prepared: inputs.prepared,
         features: inputs.features,
         matching: &config.matching,
-        ransac: inputs.ransac,
-        evaluated: inputs.evaluated,
+        ransac: inputs.learned.ransac.as_ref(),
+        evaluations: inputs.evaluations,
     })?;
     let title = format!("{}: image similarity for view-based mapping", config.name);
     dataset::write_atomic(
@@ -808,14 +365,6 @@ pub(crate) fn slug(label: &str) -> String {
         .collect()
 }
 
-/// A curve thinned to about a thousandth of each axis, as plot points.
-fn thinned(points: &[metrics::CurvePoint], x_range: f64, y_range: f64) -> Vec<(f64, f64)> {
-    metrics::thin_curve(points, x_range / 1000.0, y_range / 1000.0)
-        .iter()
-        .map(|p| (p.false_alarm_rate, p.recall))
-        .collect()
-}
-
 /// Every image's ground-truth position with the homes placed side by side
 /// (Fig. 4.2–4.4): each home is shifted right of the previous one.
 fn placed_positions(dataset: &Dataset) -> Vec<(f64, f64)> {
@@ -884,12 +433,12 @@ fn dataset_summary(inputs: &ReportInputs<'_>, rooms: Vec<String>) -> DatasetSumm
     DatasetSummary {
         name: dataset.name.clone(),
         synthetic: inputs.prepared.scenario.is_some(),
-        homes: inputs.homes.to_vec(),
+        homes: home_names(dataset),
         rooms,
-        protocol: inputs.protocol.clone(),
+        protocol: inputs.sets.protocol.clone(),
         runs,
         evaluation_pairs: inputs.truth.len() as u64,
-        training_pairs: inputs.training_pairs,
+        training_pairs: inputs.sets.training.len() as u64,
     }
 }
 
@@ -1025,7 +574,7 @@ fn write_realism_figure(
 /// diagonal of a calibrated measure.
 fn write_reliability_figure(
     out: &Path,
-    evaluated: &[EvaluatedMeasure],
+    evaluations: &[MeasureEvaluation],
     radius_m: f64,
     page: &mut Vec<PageFigure>,
 ) -> Result<()> {
@@ -1034,7 +583,8 @@ fn write_reliability_figure(
         points: vec![(0.0, 0.0), (1.0, 1.0)],
         series: figures::REFERENCE_SERIES,
     }];
-    curves.extend(evaluated.iter().enumerate().filter_map(|(series, m)| {
+    curves.extend(evaluations.iter().enumerate().filter_map(|(series, e)| {
+        let m = &e.measure;
         let bins = &m.calibration.as_ref()?.same_place.bins;
         let points = bins
             .iter()

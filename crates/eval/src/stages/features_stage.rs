@@ -140,3 +140,26 @@ pub fn extract_all(
         image_keys,
     })
 }
+
+/// Prints images and features per run.
+pub fn print_counts(dataset: &Dataset, features: &ImageFeatures) {
+    eprintln!("dataset {}: {} images", dataset.name, dataset.images.len());
+    for (r, run) in dataset.runs.iter().enumerate() {
+        let images = dataset.run_images(r);
+        let counts: Vec<usize> = images
+            .iter()
+            .map(|i| features.per_image[i.index()].len())
+            .collect();
+        let mean = counts.iter().sum::<usize>() as f64 / counts.len().max(1) as f64;
+        eprintln!(
+            "  run {:<12} home {:<10} {:<10} {:>5} images, features per image: mean {:.0}, min {}, max {}",
+            run.name,
+            run.home,
+            format!("{:?}", run.role).to_lowercase(),
+            images.len(),
+            mean,
+            counts.iter().min().copied().unwrap_or(0),
+            counts.iter().max().copied().unwrap_or(0)
+        );
+    }
+}

@@ -12,11 +12,11 @@ use correspondences::{
 use dataset::{Dataset, ImageId, PairId, RunRole};
 use rayon::prelude::*;
 
-use crate::cache::Cache;
+use crate::cache::{Cache, CacheKey};
 use crate::config::{FabmapProtocol, PairsConfig};
 use crate::progress;
 use crate::stages::features_stage::ImageFeatures;
-use crate::stages::{Provenance, StageLog};
+use crate::stages::{Provenance, StageLog, TIMED_PAIRS};
 
 /// The pairs each part of the evaluation uses.
 pub struct PairSets {
@@ -50,6 +50,22 @@ pub struct Protocol {
     pub ransac_pose_seeds: usize,
     /// Image files in a training run and in an evaluation run.
     pub files_in_both_roles: usize,
+}
+
+impl PairSets {
+    /// Prints how many pairs each part of the evaluation uses.
+    pub fn print(&self, dataset: &Dataset) {
+        eprintln!(
+            "pairs: {} evaluation (of {} images), {} training, FAB-MAP sequence of {} images",
+            self.evaluation.len(),
+            (0..dataset.runs.len())
+                .filter(|&r| dataset.runs[r].role == RunRole::Evaluation)
+                .map(|r| dataset.run_images(r).len())
+                .sum::<usize>(),
+            self.training.len(),
+            self.fabmap_sequence.len()
+        );
+    }
 }
 
 /// Mixed into the run's seed for the sample of training pairs, so that it is
@@ -187,7 +203,26 @@ pub fn store_key(features: &ImageFeatures, config: &MatchConfig, pairs: &[PairId
     StoreKey::new(features.key_of_pairs(pairs).digest(), *config, pairs)
 }
 
-/// Matches every pair of `pairs` not yet in the store and returns the store.
+/// A list of pairs with their matches: the store and a key over its
+/// content (what the stages that read the matches are keyed by).
+pub struct MatchedPairs {
+    /// The matches of every pair.
+    pub store: CorrespondenceStore,
+    /// A key over what the matches depend on.
+    pub key: CacheKey,
+}
+
+/// The matches of pair `index` of a store, copied out of the memory map.
+pub fn matches_of(store: &CorrespondenceStore, index: usize) -> Result<Vec<Match>> {
+    Ok(store
+        .get(index as u64)
+        .context("reading the correspondence store")?
+        .iter()
+        .collect())
+}
+
+/// Matches every pair of `pairs` not yet in the store and returns the
+/// store with its key.
 pub fn match_pairs(
     stage: &str,
     pairs: &[PairId],
@@ -195,12 +230,13 @@ pub fn match_pairs(
     config: &MatchConfig,
     cache: &Cache,
     log: &mut StageLog,
-) -> Result<CorrespondenceStore> {
+) -> Result<MatchedPairs> {
     let started = log.start();
     let key = store_key(features, config, pairs);
     // The folder is named by what the matches depend on, not by the stage's
     // display name.
-    let dir = cache.entry_dir("matches", &crate::cache::CacheKey::of_bytes(&key.digest()))?;
+    let cache_key = CacheKey::of_bytes(&key.digest());
+    let dir = cache.entry_dir("matches", &cache_key)?;
     let mut store = CorrespondenceStore::open_or_create(&dir, &key, pairs)
         .with_context(|| format!("opening the correspondence store in {}", dir.display()))?;
     for (chunk, why) in store.corrupt_chunks() {
@@ -226,21 +262,24 @@ pub fn match_pairs(
         started,
         Provenance::of_counts(pending, pairs.len() as u64),
     );
-    Ok(store)
+    Ok(MatchedPairs {
+        store,
+        key: cache_key,
+    })
 }
 
-/// Times matching on up to `limit` pairs spread over the list (Table 4.3),
-/// single-threaded; returns the per-pair times in microseconds. As in the
+/// Times matching on up to [`TIMED_PAIRS`] pairs spread over the list
+/// (Table 4.3), single-threaded; returns the per-pair times in microseconds. As in the
 /// matching stage, the images are prepared (quantised and packed) before,
 /// once each: a share of about one preparation per several hundred pairs.
-pub fn time_matching(
-    pairs: &[PairId],
-    features: &ImageFeatures,
-    config: &MatchConfig,
-    limit: usize,
-) -> Vec<f64> {
-    let step = (pairs.len() / limit.max(1)).max(1);
-    let timed: Vec<PairId> = pairs.iter().step_by(step).take(limit).copied().collect();
+pub fn time_matching(pairs: &[PairId], features: &ImageFeatures, config: &MatchConfig) -> Vec<f64> {
+    let step = (pairs.len() / TIMED_PAIRS).max(1);
+    let timed: Vec<PairId> = pairs
+        .iter()
+        .step_by(step)
+        .take(TIMED_PAIRS)
+        .copied()
+        .collect();
     let prepared = prepare_images(&timed, features, config);
     timed
         .iter()

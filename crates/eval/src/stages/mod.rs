@@ -2,14 +2,17 @@
 //! and progress reporting. The work itself is done by the stage crates.
 
 pub mod dataset_stage;
-pub mod fabmap_stage;
+pub mod evaluation;
 pub mod features_stage;
+pub mod ground_truth;
 pub mod matching_stage;
 pub mod realism;
 pub mod scoring;
 pub mod training_stage;
 
 use std::time::Instant;
+
+use serde::Serialize;
 
 /// How a stage's output came about.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -97,5 +100,54 @@ impl StageLog {
         self.records
             .iter()
             .all(|r| r.provenance == Provenance::FromCache)
+    }
+}
+
+/// Pairs timed per measure, and for matching, for Table 4.3.
+pub const TIMED_PAIRS: usize = 2000;
+
+/// Time per pair of one measure (or of matching), measured in the run.
+#[derive(Clone, Debug, Serialize)]
+pub struct PerPairTiming {
+    /// What was timed.
+    pub label: String,
+    /// Pairs timed.
+    pub pairs: u64,
+    /// Mean time per pair, microseconds.
+    pub mean_us: f64,
+    /// Median time per pair, microseconds.
+    pub median_us: f64,
+}
+
+impl PerPairTiming {
+    /// The mean and median of per-pair times in microseconds.
+    pub fn of(label: &str, times_us: &[f64]) -> Self {
+        let mut sorted = times_us.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let median = match sorted.len() {
+            0 => 0.0,
+            n if n % 2 == 1 => sorted[n / 2],
+            n => 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]),
+        };
+        Self {
+            label: label.to_string(),
+            pairs: sorted.len() as u64,
+            mean_us: sorted.iter().sum::<f64>() / sorted.len().max(1) as f64,
+            median_us: median,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mean_and_median_by_hand() {
+        let t = PerPairTiming::of("x", &[4.0, 1.0, 3.0, 2.0]);
+        assert_eq!((t.pairs, t.mean_us, t.median_us), (4, 2.5, 2.5));
+        let t = PerPairTiming::of("x", &[5.0, 1.0, 3.0]);
+        assert_eq!(t.median_us, 3.0);
+        assert_eq!(PerPairTiming::of("x", &[]).pairs, 0);
     }
 }

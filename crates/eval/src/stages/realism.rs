@@ -19,9 +19,12 @@ use dataset::{BearingPair, Dataset, ImageId, PairId, RunRole};
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::config::LoadedConfig;
+use crate::measures::PairScore;
+use crate::measures::ransac::RansacMeasure;
 use crate::stages::features_stage::ImageFeatures;
+use crate::stages::ground_truth::{PairTruth, home_names};
 use crate::stages::matching_stage::descriptor_set;
-use crate::stages::scoring::{PairScore, PairTruth, RansacMeasure};
 
 /// Unrelated control images, and evaluation images each is matched with.
 const CONTROL_IMAGES: u64 = 64;
@@ -29,7 +32,7 @@ const CONTROL_PARTNERS: usize = 256;
 
 /// What the unrelated control pairs need: the generator of the synthetic
 /// homes, the feature and matching settings, the RANSAC measure if it ran.
-pub struct Control<'a> {
+struct Control<'a> {
     /// The synthetic homes' generator config (its seed, camera and camera model).
     pub generator: &'a homesim::HomesimConfig,
     /// Feature extraction, as for the dataset's images.
@@ -152,17 +155,28 @@ fn mean(values: &[u64]) -> f64 {
     values.iter().sum::<u64>() as f64 / values.len().max(1) as f64
 }
 
-/// Computes the realism figures. `ransac` holds the RANSAC measure's scores
-/// of the evaluation pairs (in pair-list order), if it ran.
+/// Computes the realism figures of the evaluation pairs (`store`, `truth`).
+/// `ransac` holds the RANSAC measure and its scores of the evaluation
+/// pairs (in pair-list order), if it ran; the control pairs of synthetic
+/// homes are rendered from `loaded`'s generator.
 pub fn compute(
+    loaded: &LoadedConfig,
     dataset: &Dataset,
     features: &ImageFeatures,
-    homes: &[String],
     store: &CorrespondenceStore,
     truth: &[PairTruth],
-    ransac: Option<&[PairScore]>,
-    control: Option<&Control>,
+    ransac: Option<(&RansacMeasure, &[PairScore])>,
 ) -> Result<Realism> {
+    let homes = &home_names(dataset);
+    let generator = loaded.homesim()?;
+    let control = generator.as_ref().map(|generator| Control {
+        generator,
+        surf: &loaded.config.features,
+        matching: &loaded.config.matching,
+        ransac: ransac.map(|(measure, _)| measure),
+    });
+    let control = control.as_ref();
+    let ransac = ransac.map(|(_, scores)| scores);
     let features_per_image = homes
         .iter()
         .map(|home| {

@@ -5,17 +5,19 @@
 
 use anyhow::{Context, Result};
 use correspondences::CorrespondenceStore;
+use correspondences::Match;
 use dataset::{BearingPair, Dataset, PairId};
 use rayon::prelude::*;
 
 use crate::cache::{Cache, CacheKey, get_or_compute};
 use crate::config::LutPosterior;
 use crate::config::RansacSection;
+use crate::measures::PairInput;
+use crate::measures::lut::{LutMeasure, LutSimilarity, bin_keypoints};
 use crate::progress;
 use crate::stages::features_stage::ImageFeatures;
-use crate::stages::scoring::{
-    LutMeasure, LutSimilarity, PairInput, PairTruth, bin_keypoints, matches_of, pair_truth,
-};
+use crate::stages::ground_truth::{self, PairTruth, pair_truth};
+use crate::stages::matching_stage::{MatchedPairs, matches_of};
 use crate::stages::{Provenance, StageLog};
 
 /// Version of the cached RANSAC sweep's selection (the estimator's own
@@ -33,12 +35,32 @@ pub struct TrainingData<'a> {
     pub dataset: &'a Dataset,
     /// The matches of every training pair.
     pub store: &'a CorrespondenceStore,
-    /// A key over the store's content.
-    pub store_key: &'a CacheKey,
+    /// What everything learned depends on: the training pairs' matches and
+    /// the ground truth of their images (an edited pose retrains).
+    pub store_key: CacheKey,
     /// Every image's features.
     pub features: &'a ImageFeatures,
     /// Where results are cached.
     pub cache: &'a Cache,
+}
+
+impl<'a> TrainingData<'a> {
+    /// What the training stages learn from `training`'s matches.
+    pub fn new(
+        dataset: &'a Dataset,
+        training: &'a MatchedPairs,
+        features: &'a ImageFeatures,
+        cache: &'a Cache,
+    ) -> Self {
+        let truth = ground_truth::key(dataset, training.store.pairs());
+        Self {
+            dataset,
+            store: &training.store,
+            store_key: CacheKey::new("training-set", 1, &(), &[&training.key, &truth]),
+            features,
+            cache,
+        }
+    }
 }
 
 /// The LUT measure `LUT<bins>` with `posterior`: its table trained (or
@@ -96,7 +118,7 @@ fn train_lut(
     let TrainingData {
         dataset,
         store,
-        store_key,
+        ref store_key,
         features,
         cache,
     } = *data;
@@ -147,7 +169,7 @@ fn train(
     let total = pass.fold(
         stage,
         || empty.clone(),
-        |trainer, pair| add_lut_pair(trainer, pair, config.min_baseline_m),
+        add_lut_pair,
         |total, trainer| Ok(total.merge(trainer)?),
     )?;
     Ok(total.finish(training_hash))
@@ -283,7 +305,9 @@ fn train_same_place(
     log: &mut StageLog,
 ) -> Result<(lut::SamePlaceModel, CacheKey)> {
     let TrainingData {
-        store_key, cache, ..
+        ref store_key,
+        cache,
+        ..
     } = *data;
     let started = log.start();
     let stage = format!("LUT{} same-place training", table.n_bins());
@@ -382,20 +406,13 @@ fn add_same_place_pair(
     )?)
 }
 
-/// Adds both orders of a pair to a LUT trainer at its ground-truth pose,
-/// unless its baseline is below the table's cut (every ordered pair, see
-/// the `lut` crate's documentation).
-fn add_lut_pair(
-    trainer: &mut lut::LutTrainer,
-    pair: &BinnedTrainingPair<'_>,
-    min_baseline_m: f64,
-) -> Result<()> {
-    if pair.truth.baseline_m < min_baseline_m {
-        return Ok(());
-    }
+/// Adds both orders of a pair to a LUT trainer at its ground-truth pose
+/// (every ordered pair, see the `lut` crate's documentation); the trainer
+/// skips pairs below the table's baseline cut.
+fn add_lut_pair(trainer: &mut lut::LutTrainer, pair: &BinnedTrainingPair<'_>) -> Result<()> {
     let (lo, hi) = &pair.cameras;
-    trainer.add_pair(pair.forward, dataset::RelativePose::from_world(lo, hi))?;
-    trainer.add_pair(pair.backward, dataset::RelativePose::from_world(hi, lo))?;
+    trainer.add_world_pair(pair.forward, lo, hi)?;
+    trainer.add_world_pair(pair.backward, hi, lo)?;
     Ok(())
 }
 
@@ -447,7 +464,7 @@ fn cross_fitted_weights(
             let (a, b) = segments(pair.index);
             for (f, (table, same_place)) in folds.iter_mut().enumerate() {
                 if f != a && f != b {
-                    add_lut_pair(table, pair, config.min_baseline_m)?;
+                    add_lut_pair(table, pair)?;
                     add_same_place_pair(same_place, pair, places)?;
                 }
             }
@@ -543,7 +560,9 @@ pub fn choose_threshold(
     log: &mut StageLog,
 ) -> Result<Option<SweepResult>> {
     let TrainingData {
-        store_key, cache, ..
+        ref store_key,
+        cache,
+        ..
     } = *data;
     if section.sweep_thresholds_px.is_empty() {
         return Ok(None);
@@ -632,13 +651,87 @@ fn sweep(
     Ok(result)
 }
 
-/// The training pair 0.3–1.0 m apart with the most matches, for the LUT
-/// heat map of the report.
-pub fn heat_map_pair(dataset: &Dataset, store: &CorrespondenceStore) -> Option<(usize, PairId)> {
+/// The LUT heat map of the report: `table`'s log-likelihood grid on the
+/// training pair 0.3–1.0 m apart with the most matches, if there is one.
+pub fn heat_map(data: &TrainingData<'_>, table: &lut::LutTable) -> Result<Option<HeatMap>> {
+    let (dataset, store) = (data.dataset, data.store);
     let pairs = store.pairs();
     let truth = pair_truth(dataset, pairs);
-    (0..pairs.len())
+    let shown = (0..pairs.len())
         .filter(|&k| (0.3..=1.0).contains(&truth[k].baseline_m))
-        .max_by_key(|&k| store.get(k as u64).map_or(0, |m| m.len()))
-        .map(|k| (k, pairs[k]))
+        .max_by_key(|&k| store.get(k as u64).map_or(0, |m| m.len()));
+    shown
+        .map(|k| {
+            HeatMap::of(
+                table,
+                pairs[k],
+                &matches_of(store, k)?,
+                data.features,
+                dataset,
+            )
+        })
+        .transpose()
+}
+
+/// The log-likelihood grid of one training pair for the heat map.
+pub struct HeatMap {
+    /// N.
+    pub n: usize,
+    /// `N × N` values, rows θ bins, columns φ bins.
+    pub values: Vec<f64>,
+    /// Ground truth (θ, φ), radians.
+    pub truth: (f64, f64),
+    /// The pair shown.
+    pub pair: PairId,
+    /// Its number of correspondences.
+    pub correspondences: usize,
+}
+
+impl HeatMap {
+    /// The grid of `table` on one pair.
+    pub fn of(
+        table: &lut::LutTable,
+        pair: PairId,
+        matches: &[Match],
+        features: &ImageFeatures,
+        dataset: &Dataset,
+    ) -> Result<Self> {
+        let binning = table.binning();
+        let (bi, bj) = (
+            &features.bearings[pair.lo().index()],
+            &features.bearings[pair.hi().index()],
+        );
+        let binned = matches
+            .iter()
+            .map(|m| {
+                binning.bin_pair(&dataset::BearingPair {
+                    in_i: bi[m.i as usize],
+                    in_j: bj[m.j as usize],
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let grid = table.log_likelihood(&binned)?;
+        let n = usize::from(table.n_bins());
+        let truth = dataset::RelativePose::from_world(
+            &dataset.camera_pose(pair.lo()),
+            &dataset.camera_pose(pair.hi()),
+        );
+        // The grid is row-major with index Φ·N + Θ, bin k covering
+        // [k w, (k + 1) w) of (α mod 2π); the figure has θ rows and φ
+        // columns over [-π, π), so transpose and rotate by N/2.
+        let mut values = vec![0.0; n * n];
+        for theta in 0..n {
+            for phi in 0..n {
+                let (row, col) = ((theta + n / 2) % n, (phi + n / 2) % n);
+                values[row * n + col] = grid[phi * n + theta];
+            }
+        }
+        Ok(Self {
+            n,
+            values,
+            truth: (truth.theta_rad, truth.phi_rad),
+            pair,
+            correspondences: matches.len(),
+        })
+    }
 }

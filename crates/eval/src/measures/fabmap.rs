@@ -8,8 +8,9 @@ use rand::SeedableRng;
 use rand::seq::index::sample;
 use serde::{Deserialize, Serialize};
 
-use crate::cache::{Cache, CacheKey, get_or_compute};
-use crate::config::FabmapProtocol;
+use super::{PairScore, SequenceInputs, SequenceMeasure, SequenceScores};
+use crate::cache::{CacheKey, get_or_compute};
+use crate::config::{FabmapProtocol, MeasureKind};
 use crate::stages::features_stage::ImageFeatures;
 use crate::stages::{Provenance, StageLog};
 
@@ -37,37 +38,73 @@ pub struct FabmapResult {
     pub query_times_us: Vec<f64>,
 }
 
-/// Runs (or loads) FAB-MAP on the sequence.
-pub fn run(
-    config: &fabmap::FabmapConfig,
-    protocol: &FabmapProtocol,
-    dataset: &Dataset,
-    sequence: &[ImageId],
-    features: &ImageFeatures,
-    cache: &Cache,
-    log: &mut StageLog,
-) -> Result<FabmapResult> {
-    let started = log.start();
-    let key = CacheKey::new(
-        "fabmap",
-        FABMAP_VERSION,
-        &(config, protocol, sequence, fabmap::ALGORITHM_VERSION),
-        &[&features.key],
-    );
-    let path = cache.entry_dir("fabmap", &key)?.join("fabmap.json");
-    let decode =
-        |bytes: &[u8]| serde_json::from_slice::<FabmapResult>(bytes).map_err(|e| e.to_string());
-    let cached = get_or_compute(&path, "FAB-MAP result", decode, || {
-        let result = compute(config, protocol, dataset, sequence, features)?;
-        let bytes = serde_json::to_vec(&result)?;
-        Ok((result, bytes))
-    })?;
-    log.finish(
-        "FAB-MAP",
-        started,
-        Provenance::from_cache(cached.from_cache),
-    );
-    Ok(cached.value)
+/// FAB-MAP 2.0 as a measure: its settings; it learns its vocabulary and
+/// tree when it scores (the two are cached with the scores).
+pub struct FabmapMeasure {
+    /// FAB-MAP's own settings.
+    pub config: fabmap::FabmapConfig,
+    /// The evaluation's protocol for it (vocabulary sample, every k-th image).
+    pub protocol: FabmapProtocol,
+}
+
+impl SequenceMeasure for FabmapMeasure {
+    /// `p(L_j | Z_i)` is a probability, so it is calibrated too.
+    fn similarity_is_probability(&self) -> bool {
+        true
+    }
+
+    fn score_sequence(
+        &self,
+        inputs: &SequenceInputs<'_>,
+        log: &mut StageLog,
+    ) -> Result<SequenceScores> {
+        let result = self.run(inputs, log)?;
+        let scores = result
+            .scores
+            .iter()
+            .map(|&p| PairScore {
+                rank_score: p,
+                similarity: p,
+                theta_rad: None,
+            })
+            .collect();
+        Ok(SequenceScores {
+            pairs: result.pairs,
+            scores,
+            query_times_us: result.query_times_us,
+        })
+    }
+}
+
+impl FabmapMeasure {
+    /// Runs (or loads) FAB-MAP on the sequence.
+    fn run(&self, inputs: &SequenceInputs<'_>, log: &mut StageLog) -> Result<FabmapResult> {
+        let SequenceInputs {
+            dataset,
+            sequence,
+            features,
+            cache,
+        } = *inputs;
+        let (config, protocol) = (&self.config, &self.protocol);
+        let started = log.start();
+        let key = CacheKey::new(
+            "fabmap",
+            FABMAP_VERSION,
+            &(config, protocol, sequence, fabmap::ALGORITHM_VERSION),
+            &[&features.key],
+        );
+        let path = cache.entry_dir("fabmap", &key)?.join("fabmap.json");
+        let decode =
+            |bytes: &[u8]| serde_json::from_slice::<FabmapResult>(bytes).map_err(|e| e.to_string());
+        let label = MeasureKind::Fabmap.label();
+        let cached = get_or_compute(&path, &format!("{label} result"), decode, || {
+            let result = compute(config, protocol, dataset, sequence, features)?;
+            let bytes = serde_json::to_vec(&result)?;
+            Ok((result, bytes))
+        })?;
+        log.finish(&label, started, Provenance::from_cache(cached.from_cache));
+        Ok(cached.value)
+    }
 }
 
 /// Learns the vocabulary and the tree on the training images and scores
