@@ -17,10 +17,11 @@ use super::{
 use crate::config::LoadedConfig;
 use crate::measures::Learned;
 use crate::stages::dataset_stage::PreparedDataset;
-use crate::stages::evaluation::{self, MeasureEvaluation};
+use crate::stages::evaluation::{self, Curves, MeasureEvaluation};
 use crate::stages::features_stage::ImageFeatures;
 use crate::stages::ground_truth::{PairTruth, home_names, room_names};
 use crate::stages::matching_stage::PairSets;
+use crate::stages::training_stage::HeatMap;
 use crate::stages::{PerPairTiming, StageLog};
 
 /// Everything the report is made from.
@@ -57,33 +58,119 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
     let out = staging.as_path();
     let config = &inputs.loaded.config;
     let dataset = &inputs.prepared.dataset;
-    let mut summaries = Vec::new();
-    let mut fabmap_summary = None;
-    let mut home_curves = Vec::new();
-    let mut zoom_curves = Vec::new();
-    let mut pose_curves = Vec::new();
-    let mut room_curves = Vec::new();
-    let rooms = room_names(dataset);
     let mut page = Vec::new();
+    write_connectivity_figures(out, dataset, inputs.evaluations, &mut page)?;
+    write_roc_figures(out, inputs.evaluations, &config.evaluation, &mut page)?;
+    if let Some(heat) = &inputs.learned.heat_map {
+        write_heat_map(out, heat, &mut page)?;
+    }
+    let homes = home_names(dataset);
+    write_feature_histogram(out, dataset, inputs.features, &homes, &mut page)?;
+    write_realism_figure(out, inputs.realism, &mut page)?;
+    write_reliability_figure(
+        out,
+        inputs.evaluations,
+        config.evaluation.same_place_radius_m,
+        &mut page,
+    )?;
+    super::pictures::write_dataset_pictures(
+        out,
+        inputs.prepared,
+        inputs.features,
+        &config.report,
+        &mut page,
+    )?;
+    let summary = summary_of(inputs)?;
+    let mut json = serde_json::to_string_pretty(&summary)?;
+    json.push('\n');
+    dataset::write_atomic(&out.join("summary.json"), json.as_bytes())?;
+    let timings: Vec<PerPairTiming> = std::iter::once(inputs.matching_timing.clone())
+        .chain(inputs.evaluations.iter().map(|e| e.timing.clone()))
+        .collect();
+    let tables = tables::markdown(&summary, &timings, config.evaluation.same_place_radius_m);
+    dataset::write_atomic(&out.join("tables.md"), tables.as_bytes())?;
+    let timings = serde_json::json!({
+        "stages": inputs.log.records.iter().map(|r| serde_json::json!({
+            "stage": r.name, "seconds": r.seconds, "provenance": format!("{:?}", r.provenance),
+        })).collect::<Vec<_>>(),
+        "per_pair": timings,
+        "peak_memory_mib": peak_memory_mib(),
+    });
+    dataset::write_atomic(
+        &out.join("timings.json"),
+        serde_json::to_string_pretty(&timings)?.as_bytes(),
+    )?;
+    super::parquet::write_pairs(
+        &out.join("pairs.parquet"),
+        dataset,
+        inputs.truth,
+        inputs.evaluations,
+    )?;
+    let pages = super::why::write_pages(&super::why::WhyInputs {
+        out_dir: out,
+        prepared: inputs.prepared,
+        features: inputs.features,
+        matching: &config.matching,
+        ransac: inputs.learned.ransac.as_ref(),
+        evaluations: inputs.evaluations,
+    })?;
+    let title = format!("{}: image similarity for view-based mapping", config.name);
+    dataset::write_atomic(
+        &out.join("index.html"),
+        html::page(&title, &tables, &page, &pages).as_bytes(),
+    )?;
+    swap_into_place(&staging, inputs.out_dir)?;
+    Ok(summary)
+}
+
+/// What `summary.json` holds: the measures of the evaluation pairs in
+/// configuration order, a sequence measure's (FAB-MAP's) apart.
+fn summary_of(inputs: &ReportInputs<'_>) -> Result<Summary> {
+    let config = &inputs.loaded.config;
+    let (own, evaluation): (Vec<_>, Vec<_>) =
+        (inputs.evaluations.iter()).partition(|e| e.measure.own_pairs);
+    let summaries: Vec<MeasureSummary> = evaluation.iter().map(|e| e.summary.clone()).collect();
+    let fabmap_summary = own.first().map(|e| e.summary.clone());
+    let rooms = room_names(&inputs.prepared.dataset);
+    let measures: Vec<&MeasureSummary> = summaries.iter().chain(fabmap_summary.as_ref()).collect();
+    let ordering = super::compare_ordering(&measures);
+    Ok(Summary {
+        name: config.name.clone(),
+        versions: versions(),
+        config: serde_json::to_value(config)?,
+        dataset: dataset_summary(inputs, rooms),
+        ransac_threshold: inputs
+            .learned
+            .ransac_sweep
+            .as_ref()
+            .map(|s| ThresholdChoice {
+                chosen_rad: s.chosen_rad,
+                sweep: serde_json::to_value(s).expect("the sweep serialises"),
+            }),
+        measures: summaries,
+        fabmap: fabmap_summary,
+        ordering,
+        realism: inputs.realism.clone(),
+        lut_tables: (inputs.learned.lut_tables.iter())
+            .map(|(table, file)| LutTableSummary {
+                n_bins: table.n_bins(),
+                file: file.clone(),
+                occupancy: table.occupancy(),
+            })
+            .collect(),
+    })
+}
+
+/// The connectivity graph of each measure's top K links (Fig. 4.2–4.4).
+fn write_connectivity_figures(
+    out: &Path,
+    dataset: &Dataset,
+    evaluations: &[MeasureEvaluation],
+    page: &mut Vec<PageFigure>,
+) -> Result<()> {
     let positions = placed_positions(dataset);
-    for (series, evaluation) in inputs.evaluations.iter().enumerate() {
+    for evaluation in evaluations {
         let m = &evaluation.measure;
-        let curves = &evaluation.curves;
-        for (list, points) in [
-            (&mut home_curves, &curves.home),
-            (&mut zoom_curves, &curves.home_zoom),
-            (&mut pose_curves, &curves.pose),
-            (&mut room_curves, &curves.room),
-        ] {
-            if let Some(points) = points {
-                list.push(Curve {
-                    label: m.label.clone(),
-                    series,
-                    points: points.clone(),
-                });
-            }
-        }
-        // Connectivity graph of the top K links (Fig. 4.2–4.4).
         let drawn: Vec<Link> = evaluation
             .top_links
             .iter()
@@ -126,16 +213,32 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             has_svg: true,
             caption: format!("{title} (red: between homes)"),
         });
-        if m.own_pairs {
-            fabmap_summary = Some(evaluation.summary.clone());
-        } else {
-            summaries.push(evaluation.summary.clone());
-        }
     }
-    let (home_zoom, pose_zoom) = (
-        evaluation::home_zoom(&config.evaluation),
-        evaluation::pose_zoom(&config.evaluation),
-    );
+    Ok(())
+}
+
+/// The ROC figures (Fig. 4.5, 4.6, and room recognition), each with the
+/// curves of the measures that have one.
+fn write_roc_figures(
+    out: &Path,
+    evaluations: &[MeasureEvaluation],
+    config: &metrics::MetricsConfig,
+    page: &mut Vec<PageFigure>,
+) -> Result<()> {
+    let curves_of = |curve: fn(&Curves) -> &Option<Vec<(f64, f64)>>| -> Vec<Curve> {
+        (evaluations.iter().enumerate())
+            .filter_map(|(series, e)| {
+                Some(Curve {
+                    label: e.measure.label.clone(),
+                    series,
+                    points: curve(&e.curves).clone()?,
+                })
+            })
+            .collect()
+    };
+    let (home_curves, zoom_curves) = (curves_of(|c| &c.home), curves_of(|c| &c.home_zoom));
+    let (pose_curves, room_curves) = (curves_of(|c| &c.pose), curves_of(|c| &c.room));
+    let (home_zoom, pose_zoom) = (evaluation::home_zoom(config), evaluation::pose_zoom(config));
     for (stem, title, curves, x_max, y_max) in [
         (
             "roc_home",
@@ -185,114 +288,34 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
             caption: title.into(),
         });
     }
-    if let Some(heat) = &inputs.learned.heat_map {
-        let title = format!("LUT{} log-likelihood over (θ, φ)", heat.n);
-        let caption = format!(
-            "{title} of training pair {}–{} ({} correspondences); the cross marks the ground truth",
-            heat.pair.lo().0,
-            heat.pair.hi().0,
-            heat.correspondences
-        );
-        figures::save(
-            &out.join("lut_heat_map"),
-            (640, 620),
-            &HeatMapFigure {
-                title: &title,
-                values: &heat.values,
-                n: heat.n,
-                mark_theta_phi: Some(heat.truth),
-            },
-        )?;
-        page.push(PageFigure {
-            stem: "lut_heat_map".into(),
-            has_svg: true,
-            caption,
-        });
-    }
-    let homes = home_names(dataset);
-    write_feature_histogram(out, dataset, inputs.features, &homes, &mut page)?;
-    write_realism_figure(out, inputs.realism, &mut page)?;
-    write_reliability_figure(
-        out,
-        inputs.evaluations,
-        config.evaluation.same_place_radius_m,
-        &mut page,
-    )?;
-    super::pictures::write_dataset_pictures(
-        out,
-        inputs.prepared,
-        inputs.features,
-        &config.report,
-        &mut page,
-    )?;
+    Ok(())
+}
 
-    let measures: Vec<&MeasureSummary> = summaries.iter().chain(fabmap_summary.as_ref()).collect();
-    let ordering = super::compare_ordering(&measures);
-    let summary = Summary {
-        name: config.name.clone(),
-        versions: versions(),
-        config: serde_json::to_value(config)?,
-        dataset: dataset_summary(inputs, rooms),
-        ransac_threshold: inputs
-            .learned
-            .ransac_sweep
-            .as_ref()
-            .map(|s| ThresholdChoice {
-                chosen_rad: s.chosen_rad,
-                sweep: serde_json::to_value(s).expect("the sweep serialises"),
-            }),
-        measures: summaries,
-        fabmap: fabmap_summary,
-        ordering,
-        realism: inputs.realism.clone(),
-        lut_tables: (inputs.learned.lut_tables.iter())
-            .map(|(table, file)| LutTableSummary {
-                n_bins: table.n_bins(),
-                file: file.clone(),
-                occupancy: table.occupancy(),
-            })
-            .collect(),
-    };
-    let mut json = serde_json::to_string_pretty(&summary)?;
-    json.push('\n');
-    dataset::write_atomic(&out.join("summary.json"), json.as_bytes())?;
-    let timings: Vec<PerPairTiming> = std::iter::once(inputs.matching_timing.clone())
-        .chain(inputs.evaluations.iter().map(|e| e.timing.clone()))
-        .collect();
-    let tables = tables::markdown(&summary, &timings, config.evaluation.same_place_radius_m);
-    dataset::write_atomic(&out.join("tables.md"), tables.as_bytes())?;
-    let timings = serde_json::json!({
-        "stages": inputs.log.records.iter().map(|r| serde_json::json!({
-            "stage": r.name, "seconds": r.seconds, "provenance": format!("{:?}", r.provenance),
-        })).collect::<Vec<_>>(),
-        "per_pair": timings,
-        "peak_memory_mib": peak_memory_mib(),
+/// The LUT heat map of one training pair.
+fn write_heat_map(out: &Path, heat: &HeatMap, page: &mut Vec<PageFigure>) -> Result<()> {
+    let title = format!("LUT{} log-likelihood over (θ, φ)", heat.n);
+    let caption = format!(
+        "{title} of training pair {}–{} ({} correspondences); the cross marks the ground truth",
+        heat.pair.lo().0,
+        heat.pair.hi().0,
+        heat.correspondences
+    );
+    figures::save(
+        &out.join("lut_heat_map"),
+        (640, 620),
+        &HeatMapFigure {
+            title: &title,
+            values: &heat.values,
+            n: heat.n,
+            mark_theta_phi: Some(heat.truth),
+        },
+    )?;
+    page.push(PageFigure {
+        stem: "lut_heat_map".into(),
+        has_svg: true,
+        caption,
     });
-    dataset::write_atomic(
-        &out.join("timings.json"),
-        serde_json::to_string_pretty(&timings)?.as_bytes(),
-    )?;
-    super::parquet::write_pairs(
-        &out.join("pairs.parquet"),
-        dataset,
-        inputs.truth,
-        inputs.evaluations,
-    )?;
-    let pages = super::why::write_pages(&super::why::WhyInputs {
-        out_dir: out,
-        prepared: inputs.prepared,
-        features: inputs.features,
-        matching: &config.matching,
-        ransac: inputs.learned.ransac.as_ref(),
-        evaluations: inputs.evaluations,
-    })?;
-    let title = format!("{}: image similarity for view-based mapping", config.name);
-    dataset::write_atomic(
-        &out.join("index.html"),
-        html::page(&title, &tables, &page, &pages).as_bytes(),
-    )?;
-    swap_into_place(&staging, inputs.out_dir)?;
-    Ok(summary)
+    Ok(())
 }
 
 /// A new empty folder beside `target`, named after it, for writing a
