@@ -353,6 +353,39 @@ fn takes_split(first_pass: FirstPass, dim: usize) -> bool {
     first_pass == FirstPass::Bf16 && dim <= vnni::split::MAX_DIM && vnni::split::usable()
 }
 
+/// The approximate pass `first_pass` takes on this CPU for rows of `dim`
+/// values, named by instruction set and arithmetic (what the report's
+/// `timings.json` records, so that the time per pair can be attributed).
+pub fn first_pass_in_use(first_pass: FirstPass, dim: usize) -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if takes_split(first_pass, dim) {
+            return "AMX-BF16, split bf16";
+        }
+        if let Some(codes) = codes(first_pass)
+            && dim <= vnni::MAX_DIM
+            && let Some(engine) = vnni::Engine::best()
+        {
+            return match (engine, codes) {
+                (vnni::Engine::Amx, vnni::Codes::I8) => "AMX, int8",
+                (vnni::Engine::Vnni, vnni::Codes::I8) => "AVX-512 VNNI, int8",
+                (vnni::Engine::Amx | vnni::Engine::Vnni, vnni::Codes::I16) => "AVX-512 VNNI, int16",
+                (vnni::Engine::AvxVnni, vnni::Codes::I8) => "AVX-VNNI, int8",
+                (vnni::Engine::AvxVnni, vnni::Codes::I16) => "AVX-VNNI, int16",
+            };
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return "AVX-512, f32";
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return "AVX2 and FMA, f32";
+        }
+    }
+    let _ = (first_pass, dim);
+    "portable, f32"
+}
+
 /// The approximate pass for this CPU: the quantised one `first_pass` names
 /// where it applies (see [`vnni`]); else, and for `F32`, the best f32
 /// kernel.

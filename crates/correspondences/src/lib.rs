@@ -55,6 +55,7 @@ mod store;
 /// seeded descriptors.
 pub const MATCHER_VERSION: u32 = 1;
 
+pub use kernel::first_pass_in_use;
 pub use matcher::{
     DescriptorSet, FirstPass, Match, MatchConfig, PreparedDescriptors, exact_distance_sq,
     match_descriptors, match_descriptors_naive, match_prepared,
@@ -62,7 +63,7 @@ pub use matcher::{
 pub use pairs::{all_pairs, every_kth, pair_count, sample_pairs};
 pub use store::{
     CHUNK_FORMAT_VERSION, CorrespondenceStore, DEFAULT_PAIRS_PER_CHUNK, FillReport, MatchesView,
-    StoreKey, hash_pairs, hash_serialized,
+    StoreKey, hash_pairs,
 };
 
 use std::path::PathBuf;
@@ -148,9 +149,6 @@ pub enum CorrespondenceError {
         /// Its record count.
         records: u64,
     },
-    /// A configuration value could not be serialised for hashing.
-    #[error("serialising a config for its hash: {0}")]
-    Serialize(#[from] serde_json::Error),
     /// A file operation failed.
     #[error("{path}: {source}")]
     Io {

@@ -34,7 +34,6 @@ use std::path::{Path, PathBuf};
 use dataset::PairId;
 use memmap2::Mmap;
 use rayon::prelude::*;
-use serde::Serialize;
 
 use crate::{CorrespondenceError, Match, MatchConfig};
 
@@ -60,17 +59,12 @@ pub fn hash_pairs(pairs: &[PairId]) -> [u8; 32] {
     *h.finalize().as_bytes()
 }
 
-/// The stable blake3 hash of a config's JSON form (fields in declaration
-/// order, so stable across builds), e.g. for the feature config in the key.
-pub fn hash_serialized<T: Serialize>(value: &T) -> Result<[u8; 32], CorrespondenceError> {
-    Ok(*blake3::hash(&serde_json::to_vec(value)?).as_bytes())
-}
-
 /// What the stored matches depend on: the features (by their config hash),
 /// the matching config and the pair list.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StoreKey {
-    /// Hash of the feature extraction config (see [`hash_serialized`]).
+    /// A hash over the features the matches are made from (the caller's:
+    /// the main job hashes the features of the images the pairs use).
     pub feature_config_hash: [u8; 32],
     /// The matching config.
     pub match_config: MatchConfig,

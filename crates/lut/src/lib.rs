@@ -101,5 +101,5 @@ pub use same_place::{
 };
 pub use table::{FORMAT_VERSION, LutHeader, LutTable, MAGIC, TableOccupancy, TrainingSetHash};
 pub use train::LutTrainer;
-pub use vote::{LutRotationScore, LutScore, LutScratch, MAX_CORRESPONDENCES};
+pub use vote::{LutRotationScore, LutScore, LutScratch, MAX_CORRESPONDENCES, vote_kernel_in_use};
 pub use window::LutWindowScore;

@@ -226,6 +226,19 @@ impl Kernel {
         Kernel::Portable
     }
 
+    /// The instruction set, as `timings.json` names it.
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            Kernel::Portable => "portable",
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => "AVX2",
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => "AVX-512",
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512Vbmi => "AVX-512 with VBMI",
+        }
+    }
+
     /// Every kernel this CPU runs, the portable one first.
     #[cfg(test)]
     pub(crate) fn all_available() -> Vec<Self> {
@@ -1161,4 +1174,10 @@ impl LutScratch {
     pub(crate) fn levels(&self) -> Vec<i32> {
         self.clone().level_sums().to_vec()
     }
+}
+
+/// The kernel the LUT votes run with on this CPU (what the report's
+/// `timings.json` records, so that the time per pair can be attributed).
+pub fn vote_kernel_in_use() -> &'static str {
+    Kernel::detect().name()
 }

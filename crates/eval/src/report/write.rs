@@ -17,7 +17,7 @@ use super::{
 use crate::config::LoadedConfig;
 use crate::measures::Learned;
 use crate::stages::dataset_stage::PreparedDataset;
-use crate::stages::evaluation::{self, Curves, MeasureEvaluation};
+use crate::stages::evaluation::{self, CurvePoints, Curves, MeasureEvaluation};
 use crate::stages::features_stage::ImageFeatures;
 use crate::stages::ground_truth::{PairTruth, home_names, room_names};
 use crate::stages::matching_stage::PairSets;
@@ -95,6 +95,7 @@ pub fn write_report(inputs: &ReportInputs<'_>) -> Result<Summary> {
         })).collect::<Vec<_>>(),
         "per_pair": timings,
         "peak_memory_mib": peak_memory_mib(),
+        "machine": machine(config, inputs.features),
     });
     dataset::write_atomic(
         &out.join("timings.json"),
@@ -225,7 +226,7 @@ fn write_roc_figures(
     config: &metrics::MetricsConfig,
     page: &mut Vec<PageFigure>,
 ) -> Result<()> {
-    let curves_of = |curve: fn(&Curves) -> &Option<Vec<(f64, f64)>>| -> Vec<Curve> {
+    let curves_of = |curve: fn(&Curves) -> &Option<CurvePoints>| -> Vec<Curve> {
         (evaluations.iter().enumerate())
             .filter_map(|(series, e)| {
                 Some(Curve {
@@ -645,6 +646,61 @@ fn write_reliability_figure(
         ),
     });
     Ok(())
+}
+
+/// The CPU the run ran on, its instruction-set extensions that the
+/// kernels use, and the kernel each stage took on it (so that the times
+/// per pair of Table 4.3 can be attributed).
+fn machine(config: &crate::config::EvalConfig, features: &ImageFeatures) -> serde_json::Value {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|info| {
+            info.lines()
+                .find_map(|line| line.strip_prefix("model name"))
+                .map(|rest| rest.trim_start_matches([' ', '\t', ':']).to_string())
+        });
+    let dim = features
+        .per_image
+        .iter()
+        .map(|f| f.dim())
+        .next()
+        .unwrap_or(64);
+    serde_json::json!({
+        "cpu": cpu,
+        "cpu_features": cpu_features(),
+        "kernels": {
+            "matching first pass": correspondences::first_pass_in_use(config.matching.first_pass, dim),
+            "LUT votes": lut::vote_kernel_in_use(),
+        },
+    })
+}
+
+/// The instruction-set extensions the kernels choose among that this CPU has.
+fn cpu_features() -> Vec<&'static str> {
+    #[allow(unused_mut)]
+    let mut found = Vec::new();
+    #[cfg(target_arch = "x86_64")]
+    {
+        macro_rules! detect {
+            ($($feature:tt),*) => {
+                $(if std::arch::is_x86_feature_detected!($feature) {
+                    found.push($feature);
+                })*
+            };
+        }
+        detect!(
+            "avx2",
+            "fma",
+            "avx512f",
+            "avx512bw",
+            "avx512vl",
+            "avx512vnni",
+            "avx512vbmi",
+            "avx512bf16",
+            "avxvnni"
+        );
+    }
+    found
 }
 
 fn versions() -> BTreeMap<String, String> {

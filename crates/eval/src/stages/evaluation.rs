@@ -34,14 +34,17 @@ pub struct MeasureEvaluation {
 /// curve is undefined (or the measure has no poses, or no rooms).
 pub struct Curves {
     /// Home recognition (Fig. 4.5a).
-    pub home: Option<Vec<(f64, f64)>>,
+    pub home: Option<CurvePoints>,
     /// Home recognition up to the zoom's false-alarm rate and recall (Fig. 4.5b).
-    pub home_zoom: Option<Vec<(f64, f64)>>,
+    pub home_zoom: Option<CurvePoints>,
     /// Pose success (Fig. 4.6), up to [`pose_zoom`].
-    pub pose: Option<Vec<(f64, f64)>>,
+    pub pose: Option<CurvePoints>,
     /// Room recognition within homes.
-    pub room: Option<Vec<(f64, f64)>>,
+    pub room: Option<CurvePoints>,
 }
+
+/// A curve's (false-alarm rate, recall) points.
+pub type CurvePoints = Vec<(f64, f64)>;
 
 /// The (false-alarm rate, recall) range of the home-recognition zoom.
 pub fn home_zoom(config: &metrics::MetricsConfig) -> (f64, f64) {
@@ -57,7 +60,7 @@ impl Curves {
     fn of(
         home: Option<&RocCurve>,
         pose: Option<&RocCurve>,
-        room: Option<Vec<(f64, f64)>>,
+        room: Option<CurvePoints>,
         config: &metrics::MetricsConfig,
     ) -> Self {
         let zoomed = |roc: &RocCurve, (fa_max, recall_max): (f64, f64)| {
