@@ -18,10 +18,12 @@ use serde::{Deserialize, Serialize};
 pub struct EvalConfig {
     /// Name of the run; the report goes to `reports/<name>/`.
     pub name: String,
-    /// Master seed: the pair samples, the RANSAC RNG of each pair and the
-    /// RANSAC threshold sweep derive their seeds from it. FAB-MAP's
-    /// vocabulary (`[fabmap] seed`) and the bootstrap (`[evaluation]
-    /// seed`) have seeds of their own.
+    /// Master seed: the sample of evaluation pairs, the sample of training
+    /// pairs (salted), the RANSAC RNG of each pair (and of the further pose
+    /// seeds, this seed + 1, + 2, …) and the RANSAC threshold sweep derive
+    /// from it. The synthetic homes (`[dataset.homesim] seed`), FAB-MAP's
+    /// vocabulary (`[fabmap] seed`) and the bootstrap (`[evaluation] seed`)
+    /// have seeds of their own.
     #[serde(default = "default_seed")]
     pub seed: u64,
     /// Where the images come from.

@@ -530,7 +530,9 @@ pub struct SweepResult {
     /// The chosen c, radians.
     pub chosen_rad: f64,
     /// One row per candidate: c (rad), median and mean rotation error
-    /// (rad), inlier ratio, pairs without a model.
+    /// (rad) and inlier ratio. A pair without a model counts as an error of
+    /// π; the pose crate's count of them (`ThresholdRow::no_model`) is not
+    /// kept here.
     pub rows: Vec<SweepRow>,
     /// Training pairs in the sweep.
     pub pairs: usize,
