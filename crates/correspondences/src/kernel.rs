@@ -1646,8 +1646,6 @@ pub(crate) fn approximations() -> Vec<(&'static str, Approximate)> {
                 vnni::approximate_with(a, b, d, vnni::Codes::I16, vnni::Engine::AvxVnni)
                     .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
-        } else {
-            eprintln!("note: AVX-VNNI is missing here: the AVX-VNNI passes are not tested");
         }
         if vnni::Engine::Amx.usable() {
             out.push(("amx", |a, b, d| {
@@ -1662,9 +1660,6 @@ pub(crate) fn approximations() -> Vec<(&'static str, Approximate)> {
                     .and_then(|_| vnni::split::approximate_rows(a, b, d))
                     .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
-        }
-        if !vnni::Engine::Amx.usable() {
-            eprintln!("note: AMX is not usable here: the AMX pass is not tested");
         }
     }
     out
@@ -1924,12 +1919,11 @@ mod tests {
     /// the key of an infinite padding distance: the updates' minima keep
     /// the lane's value against a NaN.)
     #[test]
+    #[cfg_attr(not(cpu_has = "avx512f"), ignore = "the CPU has no AVX-512F")]
     fn lane_merges_equal_the_portable_one() {
         #[cfg(target_arch = "x86_64")]
         {
-            if !std::arch::is_x86_feature_detected!("avx512f") {
-                return;
-            }
+            assert!(std::arch::is_x86_feature_detected!("avx512f"));
             use rand::{Rng, SeedableRng};
             let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
             let mut next = move || rng.next_u32();
@@ -1969,12 +1963,11 @@ mod tests {
     /// exactly as the portable one-step-at-a-time updates do, ties included
     /// (values drawn from a few levels), for full and partial tiles.
     #[test]
+    #[cfg_attr(not(cpu_has = "avx512f"), ignore = "the CPU has no AVX-512F")]
     fn fused_tile_update_equals_the_step_by_step_one() {
         #[cfg(target_arch = "x86_64")]
         {
-            if !std::arch::is_x86_feature_detected!("avx512f") {
-                return;
-            }
+            assert!(std::arch::is_x86_feature_detected!("avx512f"));
             let mut state = 99u64;
             let mut next = move || {
                 state = state
@@ -2049,4 +2042,61 @@ mod tests {
     fn bound_constants_are_the_powers_of_two() {
         assert_eq!(error_bound_sq(0, 0.0, 0.0), 8.0 * 2f64.powi(-146));
     }
+
+    /// Each pass this CPU has is among those the tests above run
+    /// ([`approximations`]): one test per instruction set, ignored where
+    /// the CPU lacks it, failing where the CPU has it but the pass is not
+    /// run (so no pass the CPU supports goes untested).
+    macro_rules! pass_is_tested {
+        ($test:ident, $names:expr, $has:meta, $lacks:literal) => {
+            #[test]
+            #[cfg_attr(not($has), ignore = $lacks)]
+            fn $test() {
+                let tested: Vec<&str> = approximations().into_iter().map(|(n, _)| n).collect();
+                for name in $names {
+                    assert!(tested.contains(&name), "{name} is not tested: {tested:?}");
+                }
+            }
+        };
+    }
+    pass_is_tested!(
+        the_avx2_pass_is_tested,
+        ["avx2"],
+        all(cpu_has = "avx2", cpu_has = "fma"),
+        "the CPU has no AVX2 and FMA"
+    );
+    pass_is_tested!(
+        the_avx512_pass_is_tested,
+        ["avx512"],
+        cpu_has = "avx512f",
+        "the CPU has no AVX-512F"
+    );
+    pass_is_tested!(
+        the_avx512_vnni_passes_are_tested,
+        ["vnni", "vnni-int16"],
+        all(
+            cpu_has = "avx512bw",
+            cpu_has = "avx512vl",
+            cpu_has = "avx512vnni"
+        ),
+        "the CPU has no AVX-512 VNNI"
+    );
+    pass_is_tested!(
+        the_avx_vnni_passes_are_tested,
+        ["avx-vnni", "avx-vnni-int16"],
+        all(cpu_has = "avx2", cpu_has = "fma", cpu_has = "avxvnni"),
+        "the CPU has no AVX-VNNI"
+    );
+    pass_is_tested!(
+        the_amx_pass_is_tested,
+        ["amx"],
+        all(cpu_has = "avx512vnni", cpu_has = "amx_int8"),
+        "the CPU has no AMX-INT8"
+    );
+    pass_is_tested!(
+        the_split_bf16_pass_is_tested,
+        ["amx-bf16"],
+        all(cpu_has = "avx512bf16", cpu_has = "amx_bf16"),
+        "the CPU has no AMX-BF16"
+    );
 }

@@ -720,10 +720,26 @@ mod tests {
             nearest_all(&data, &panels, &mut out);
             copies.push(("dispatched", out.clone()));
             #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: AVX-512F detected just above.
-                unsafe { nearest_all_avx512(&data, &panels, &mut out) };
-                copies.push(("avx512", out.clone()));
+            {
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: AVX2 detected just above.
+                    unsafe { nearest_all_avx2(&data, &panels, &mut out) };
+                    copies.push(("avx2", out.clone()));
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: AVX-512F detected just above.
+                    unsafe { nearest_all_avx512(&data, &panels, &mut out) };
+                    copies.push(("avx512", out.clone()));
+                }
+            }
+            // Every copy this CPU runs is checked (the build script's
+            // `cpu_has` is what the CPU was found to have).
+            for (name, has) in [
+                ("avx2", cfg!(cpu_has = "avx2")),
+                ("avx512", cfg!(cpu_has = "avx512f")),
+            ] {
+                let checked = copies.iter().any(|(n, _)| *n == name);
+                assert_eq!(checked, has, "the {name} copy checked: {checked}");
             }
             for (name, got) in copies {
                 assert_eq!(got.len(), plain.len(), "{name} dim {dim}");

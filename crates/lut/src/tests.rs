@@ -232,7 +232,6 @@ fn vote_matches_the_formula() {
 #[test]
 fn all_kernels_agree_bit_for_bit() {
     let kernels = Kernel::all_available();
-    eprintln!("kernels checked: {kernels:?}");
     for n_bins in [12, 16, 20, 64, 128] {
         let table = random_table(n_bins, 100 + u64::from(n_bins));
         let mut rng = Pcg64::seed_from_u64(4);
@@ -1250,3 +1249,51 @@ fn output_changes_come_with_an_algorithm_version_bump() {
          changed, and store ({ALGORITHM_VERSION}, \"{hash}\") as FINGERPRINT\n{text}"
     );
 }
+
+/// Each vote kernel this CPU has is among those the tests run
+/// ([`Kernel::all_available`]): one test per instruction set, ignored where
+/// the CPU lacks it, failing where it has it but the kernel is not run.
+macro_rules! kernel_is_tested {
+    ($test:ident, $kernel:expr, $has:meta, $lacks:literal) => {
+        #[test]
+        #[cfg_attr(not($has), ignore = $lacks)]
+        fn $test() {
+            let tested = Kernel::all_available();
+            assert!(
+                tested.contains(&$kernel),
+                "{:?} is not tested: {tested:?}",
+                $kernel
+            );
+        }
+    };
+}
+#[cfg(target_arch = "x86_64")]
+kernel_is_tested!(
+    the_avx2_kernel_is_tested,
+    Kernel::Avx2,
+    cpu_has = "avx2",
+    "the CPU has no AVX2"
+);
+#[cfg(target_arch = "x86_64")]
+kernel_is_tested!(
+    the_avx512_kernel_is_tested,
+    Kernel::Avx512,
+    all(
+        cpu_has = "avx512f",
+        cpu_has = "avx512bw",
+        cpu_has = "avx512dq"
+    ),
+    "the CPU has no AVX-512F/BW/DQ"
+);
+#[cfg(target_arch = "x86_64")]
+kernel_is_tested!(
+    the_avx512_vbmi_kernel_is_tested,
+    Kernel::Avx512Vbmi,
+    all(
+        cpu_has = "avx512f",
+        cpu_has = "avx512bw",
+        cpu_has = "avx512dq",
+        cpu_has = "avx512vbmi"
+    ),
+    "the CPU has no AVX-512 VBMI"
+);

@@ -1426,14 +1426,10 @@ mod tests {
     /// The two micro-tile kernels (AVX-512 VNNI and AVX-VNNI) where this
     /// CPU runs them (AMX is compared with VNNI on its own).
     fn engines() -> Vec<Engine> {
-        let usable: Vec<Engine> = [Engine::Vnni, Engine::AvxVnni]
+        [Engine::Vnni, Engine::AvxVnni]
             .into_iter()
             .filter(|e| e.usable())
-            .collect();
-        if !usable.contains(&Engine::AvxVnni) {
-            eprintln!("note: AVX-VNNI is missing here: its pass is not tested");
-        }
-        usable
+            .collect()
     }
 
     /// The packings of `a` and `b` for `width`, as the pass on `engine`
@@ -1569,11 +1565,15 @@ mod tests {
     /// The AMX tiles are the VNNI tiles bit for bit (so the plain quantised
     /// distances, by the test above), padding included.
     #[test]
+    #[cfg_attr(
+        not(all(cpu_has = "avx512vnni", cpu_has = "amx_int8")),
+        ignore = "the CPU has no AVX-512 VNNI or no AMX-INT8"
+    )]
     fn amx_tiles_equal_the_vnni_tiles() {
-        if !Engine::Amx.usable() {
-            eprintln!("note: AMX is not usable here: amx_tiles_equal_the_vnni_tiles skipped");
-            return;
-        }
+        assert!(
+            Engine::Amx.usable(),
+            "the CPU has AMX, but it is not usable"
+        );
         for (name, dim, a, b) in amx_cases() {
             let (pa, pb) = packings(&a, &b, dim, Codes::I8, Engine::Amx);
             let (vnni, amx) = (all_tiles(&pa, &pb, Engine::Vnni), all_tiles_amx(&pa, &pb));
@@ -1625,11 +1625,15 @@ mod tests {
 
     /// The whole pass on AMX gives the VNNI pass's tops and bounds.
     #[test]
+    #[cfg_attr(
+        not(all(cpu_has = "avx512vnni", cpu_has = "amx_int8")),
+        ignore = "the CPU has no AVX-512 VNNI or no AMX-INT8"
+    )]
     fn amx_pass_equals_the_vnni_pass() {
-        if !Engine::Amx.usable() {
-            eprintln!("note: AMX is not usable here: amx_pass_equals_the_vnni_pass skipped");
-            return;
-        }
+        assert!(
+            Engine::Amx.usable(),
+            "the CPU has AMX, but it is not usable"
+        );
         for (name, dim, a, b) in amx_cases() {
             let v = approximate_with(&a, &b, dim, Codes::I8, Engine::Vnni).expect("in range");
             let m = approximate_with(&a, &b, dim, Codes::I8, Engine::Amx).expect("in range");
@@ -1642,11 +1646,12 @@ mod tests {
     /// both code widths, on every shape of `amx_cases` (partial micro-tiles
     /// and tiles of rows and columns).
     #[test]
+    #[cfg_attr(
+        not(all(cpu_has = "avx512vnni", cpu_has = "avxvnni")),
+        ignore = "the CPU lacks AVX-512 VNNI or AVX-VNNI"
+    )]
     fn avx_vnni_pass_equals_the_avx512_pass() {
-        if !(Engine::Vnni.usable() && Engine::AvxVnni.usable()) {
-            eprintln!("note: AVX-512 VNNI or AVX-VNNI missing: passes not compared");
-            return;
-        }
+        assert!(Engine::Vnni.usable() && Engine::AvxVnni.usable());
         for width in WIDTHS {
             for (name, dim, a, b) in amx_cases() {
                 let v = approximate_with(&a, &b, dim, width, Engine::Vnni).expect("in range");
@@ -1661,10 +1666,9 @@ mod tests {
     /// accumulator starts, steps, scales, squared norms and bounds, padding
     /// included.
     #[test]
+    #[cfg_attr(not(cpu_has = "avx512vnni"), ignore = "the CPU has no AVX-512 VNNI")]
     fn lane_quantiser_equals_the_avx512_one() {
-        if !Engine::Vnni.usable() {
-            return;
-        }
+        assert!(Engine::Vnni.usable());
         let same = |x: &Panels, y: &Panels, at: &str| {
             assert_eq!(x.data, y.data, "{at}");
             assert_eq!(x.init, y.init, "{at}");

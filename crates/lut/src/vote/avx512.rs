@@ -1188,11 +1188,12 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        not(all(cpu_has = "avx512f", cpu_has = "avx512bw", cpu_has = "avx512dq")),
+        ignore = "the CPU has no AVX-512F/BW/DQ"
+    )]
     fn terms16_is_level_exp_term_bit_for_bit() {
-        if !detected() {
-            eprintln!("no AVX-512 on this CPU: nothing to check");
-            return;
-        }
+        assert!(detected(), "the CPU was built for AVX-512 but lacks it");
         for s in -16..=14 {
             let exp = LevelExp::new(f64::from(s).exp2());
             let shift = -3;
@@ -1217,13 +1218,14 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        not(all(cpu_has = "avx512f", cpu_has = "avx512bw", cpu_has = "avx512dq")),
+        ignore = "the CPU has no AVX-512F/BW/DQ"
+    )]
     fn summarise_is_the_portable_summary_bit_for_bit() {
         use rand::{RngExt, SeedableRng};
         use rand_pcg::Pcg64;
-        if !detected() {
-            eprintln!("no AVX-512 on this CPU: nothing to check");
-            return;
-        }
+        assert!(detected(), "the CPU was built for AVX-512 but lacks it");
         let mut rng = Pcg64::seed_from_u64(17);
         // Lengths with and without a tail past the 64-value blocks.
         for len in [4, 16, 100, 256, 1000, 16_384] {

@@ -775,10 +775,15 @@ mod tests {
     /// The 32-value split gives the scalar one's bits, on every test value
     /// (halfway cases, subnormals, signed zeros included).
     #[test]
+    #[cfg_attr(
+        not(all(cpu_has = "avx512bf16", cpu_has = "amx_bf16")),
+        ignore = "the CPU has no AVX512-BF16 or no AMX-BF16"
+    )]
     fn split32_equals_the_scalar_split() {
-        if !usable() {
-            return;
-        }
+        assert!(
+            usable(),
+            "the CPU has AMX-BF16, but the split pass is not usable"
+        );
         let mut v = values();
         v.resize(v.len().div_ceil(32) * 32, 0.5);
         for x in v.chunks_exact(32) {
@@ -856,11 +861,15 @@ mod tests {
     /// of at most 32 dimensions and on unit rows with near copies (odd row
     /// counts, partial panels and tiles of 16 rows or fewer).
     #[test]
+    #[cfg_attr(
+        not(all(cpu_has = "avx512bf16", cpu_has = "amx_bf16")),
+        ignore = "the CPU has no AVX512-BF16 or no AMX-BF16"
+    )]
     fn split_bounds_hold_on_adversarial_inputs() {
-        if !usable() {
-            eprintln!("note: AMX-BF16 is not usable here: the split pass is not tested");
-            return;
-        }
+        assert!(
+            usable(),
+            "the CPU has AMX-BF16, but the split pass is not usable"
+        );
         let mut cases: Vec<(String, usize, Vec<f32>, Vec<f32>)> = quantisation_stress()
             .into_iter()
             .filter(|&(_, dim, _, _)| dim <= MAX_DIM)
@@ -924,10 +933,15 @@ mod tests {
     /// is no looser than that on them (its values are at least that close,
     /// which the test above shows for every value).
     #[test]
+    #[cfg_attr(
+        not(all(cpu_has = "avx512bf16", cpu_has = "amx_bf16")),
+        ignore = "the CPU has no AVX512-BF16 or no AMX-BF16"
+    )]
     fn split_bound_is_small_for_unit_descriptors() {
-        if !usable() {
-            return;
-        }
+        assert!(
+            usable(),
+            "the CPU has AMX-BF16, but the split pass is not usable"
+        );
         let (a, b) = unit_sets(9, 100, 120, 32);
         let (sa, sb) = (Split::new(&a, 32, false), Split::new(&b, 32, true));
         let approx = approximate(&sa, &sb, 32).expect("in range");
@@ -951,10 +965,15 @@ mod tests {
     /// `dim` and the rows), panels the words of `−2 · hi` and `−2 · lo` of
     /// column `c` at `[pair][c]`.
     #[test]
+    #[cfg_attr(
+        not(all(cpu_has = "avx512bf16", cpu_has = "amx_bf16")),
+        ignore = "the CPU has no AVX512-BF16 or no AMX-BF16"
+    )]
     fn split_layouts_hold_the_parts() {
-        if !usable() {
-            return;
-        }
+        assert!(
+            usable(),
+            "the CPU has AMX-BF16, but the split pass is not usable"
+        );
         for dim in [32, 31, 5, 1] {
             let (a, _) = unit_sets(5, 21, 0, dim);
             let s = Split::new(&a, dim, true);
