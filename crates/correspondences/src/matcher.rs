@@ -101,8 +101,7 @@ pub struct MatchConfig {
 
 /// The approximate distance pass of the fast matcher. All give exactly the
 /// naive matcher's result; they differ in speed, depending on the data and
-/// the CPU (figures: single thread, `benches/matching.rs`, prepared sets,
-/// on a Xeon with AVX-512 VNNI and AMX).
+/// the CPU (figures: `benches/README.md` and the README's Speed section).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FirstPass {
@@ -112,11 +111,10 @@ pub enum FirstPass {
     F32,
     /// int8 codes multiplied with AMX, AVX-512 VNNI or AVX-VNNI where the
     /// CPU has them (else f32), error bound about 0.02 on unit rows.
-    /// Fastest where nearest neighbours are well separated (random rows:
-    /// 500 × 500 in about half the f32 time), but on SURF descriptors of
-    /// real or rendered images most rows have several columns within the
-    /// bound and need exact re-checks: a 213 × 226 pair of rendered
-    /// panoramas takes about 200 µs instead of about 40 µs.
+    /// Fastest where nearest neighbours are well separated (random rows),
+    /// but on SURF descriptors of real or rendered images most rows have
+    /// several columns within the bound and need exact re-checks, which
+    /// makes it several times slower than the others there.
     Int8,
     /// int16 codes (13 bits for 32-d rows) multiplied with AVX-512 VNNI
     /// `vpdpwssd`, or its 256-bit AVX-VNNI form on CPUs without AVX-512
@@ -124,18 +122,14 @@ pub enum FirstPass {
     /// f32): twice the f32 rate, error bound about 5e-4 on unit rows, so
     /// few re-checks even on SURF descriptors; columns that need one are
     /// scanned again in int16 first. What the default (`bf16`) takes where
-    /// the CPU lacks AMX-BF16: about 1.4 times faster than `f32` on random
-    /// 500 × 500 rows and 1.1 to 1.2 times on the rendered pair; on
-    /// AVX-VNNI (measured here with AVX-512 set aside) about 1.3 and 1.1
-    /// times faster than the AVX2 `f32` kernel.
+    /// the CPU lacks AMX-BF16.
     Int16,
     /// Each value split into two bfloat16 numbers (`x ≈ hi + lo`, 16
     /// significant bits) and three products `hi·hi + lo·hi + hi·lo` taken
     /// by Intel AMX-BF16 tiles into f32 sums, where the CPU has them and
     /// rows have at most 32 values (else `int16`): error bound about 1.6e-4
     /// on unit rows (half int16's), and the vector units are left only the
-    /// top-two updates. The default: about 1.5 times faster than `int16` on
-    /// random 500 × 500 rows and 1.3 to 1.4 times on the rendered pair.
+    /// top-two updates. The default.
     #[default]
     Bf16,
 }

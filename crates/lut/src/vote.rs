@@ -43,31 +43,16 @@
 //! splits cache lines in nearly every load (three per row with the blend);
 //! the permutes cost two more vector operations per row, and the blend
 //! kernel is faster when the slab rows are in L1, but the rows come from
-//! L2 and L3, where the loads that never split a line win. In a stand-alone
-//! copy of the two loops (vote into a 16-bit grid only, 64 pairs of 50
-//! random correspondences as in the benchmark): 12.3 µs for the blend
-//! against 12.7 µs for the permutes with every correspondence on one slab,
-//! 18.2 against 15.3–15.7 µs with all 128 slabs in use, when the loads
-//! alone take 11 µs. A layout with each row followed by a copy of its first
-//! 64 bytes (192-byte rows, one unaligned load and no blend for the half
-//! that wraps) was faster still on one slab (9.7 µs) but slower with all
-//! slabs (20.6–22.1 µs): the table grows to 3 MiB, past L2.
-//!
-//! Measured on the development machine (Sapphire-Rapids-class Xeon, one
-//! core, 50 random correspondences, load 1.6–2.5 from another job): LUT16
-//! 0.37–0.38 µs per pair, LUT128 19.0–19.4 µs (20.8–21.8 µs with the blend
-//! kernel; 24.9–26.2 µs before the permutes, the fused summary, the 16-bit
-//! output and the row repeats). Of the latter, the summary is about 2.7 µs
-//! on a random table (2⁷ levels per nat: three lookups per term, no chunk
-//! negligible), and the vote is the rest, about 16 µs, of which the loads
-//! alone take about 11 µs.
+//! L2 and L3, where the loads that never split a line win. The
+//! measurements behind this choice, and where the time of a vote goes, are
+//! in `benches/README.md`.
 //!
 //! The best-rotation posterior of the `-rot` measures (`score_rotation_into`)
 //! shares the vote. Its summary needs every term, `exp` of each level minus
 //! its column's maximum (a polynomial exponential, [`exp_non_positive`]);
 //! the AVX-512 copy for N = 128 keeps the 128 column maxima and f64 sums in
-//! registers and takes the terms 16 at a time, in the shared code's order:
-//! `lut/rotation_n50_b128` about 27 µs, 35 µs with the shared code.
+//! registers and takes the terms 16 at a time, in the shared code's order
+//! (its gain over the shared code: `benches/README.md`).
 
 use dataset::RelativePose;
 
