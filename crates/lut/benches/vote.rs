@@ -3,8 +3,10 @@
 //! of Eq. 4.5; `lut/rotation_…`: the best-rotation posterior of the `-rot`
 //! measures; `lut/window_…`: the rotation window of the `-win` measures;
 //! `lut/same_place_…`: the vote and the same-place probability of the
-//! `-same` measures), and training per million correspondences. One core:
-//! the vote is single-threaded.
+//! `-same` measures), the vote of every copy of the kernel this CPU runs
+//! (`lut/kernel/<copy>/…`: portable, AVX2, AVX-512, AVX-512 with VBMI), and
+//! training per million correspondences. One core: the vote is
+//! single-threaded.
 
 use std::f64::consts::PI;
 use std::hint::black_box;
@@ -43,6 +45,29 @@ fn table(n_bins: u16, rng: &mut Pcg64) -> LutTable {
             .expect("bins in range");
     }
     trainer.finish(TrainingSetHash([0; 32]))
+}
+
+/// The vote of every copy of the kernel this CPU runs (the portable and
+/// AVX2 copies on any x86-64), `lut/kernel/<copy>/vote_n50_b<N>`.
+fn vote_per_kernel(c: &mut Criterion) {
+    let mut rng = Pcg64::seed_from_u64(6);
+    for n_bins in [16, 128] {
+        let table = table(n_bins, &mut rng);
+        let pairs: Vec<_> = (0..64)
+            .map(|_| random_correspondences(&mut rng, n_bins, 50))
+            .collect();
+        let mut grid = lut::LutScratch::default();
+        for kernel in lut::VoteKernel::available() {
+            let id = format!("lut/kernel/{}/vote_n50_b{n_bins}", kernel.name());
+            let mut next = 0;
+            c.bench_function(&id, |b| {
+                b.iter(|| {
+                    next = (next + 1) % pairs.len();
+                    black_box(table.score_into_with(kernel, black_box(&pairs[next]), &mut grid))
+                })
+            });
+        }
+    }
 }
 
 fn vote(c: &mut Criterion) {
@@ -130,5 +155,5 @@ fn train(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, vote, train);
+criterion_group!(benches, vote, vote_per_kernel, train);
 criterion_main!(benches);

@@ -225,7 +225,6 @@ impl Kernel {
     }
 
     /// Every kernel this CPU runs, the portable one first.
-    #[cfg(test)]
     pub(crate) fn all_available() -> Vec<Self> {
         let mut kernels = vec![Kernel::Portable];
         #[cfg(target_arch = "x86_64")]
@@ -1023,6 +1022,17 @@ impl LutTable {
         self.score_with(Kernel::detect(), correspondences, scratch)
     }
 
+    /// [`score_into`](Self::score_into) with a given copy of the kernel
+    /// (the same result, bit for bit, at that copy's speed).
+    pub fn score_into_with(
+        &self,
+        kernel: VoteKernel,
+        correspondences: &[BinnedCorrespondence],
+        scratch: &mut LutScratch,
+    ) -> Result<LutScore, LutError> {
+        self.score_with(kernel.0, correspondences, scratch)
+    }
+
     /// The table's binning, after checking that `correspondences` are few
     /// enough for the integer vote and were binned for this table.
     fn checked_binning(
@@ -1165,4 +1175,21 @@ impl LutScratch {
 /// `timings.json` records, so that the time per pair can be attributed).
 pub fn vote_kernel_in_use() -> &'static str {
     Kernel::detect().name()
+}
+
+/// One compiled copy of the vote kernel, for benchmarks that compare them
+/// ([`LutTable::score_into_with`]); every copy gives the same bits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct VoteKernel(Kernel);
+
+impl VoteKernel {
+    /// Every copy this CPU runs, the portable one first.
+    pub fn available() -> Vec<Self> {
+        Kernel::all_available().into_iter().map(Self).collect()
+    }
+
+    /// Its instruction set (`portable`, `AVX2`, `AVX-512`, …).
+    pub fn name(self) -> &'static str {
+        self.0.name()
+    }
 }
