@@ -17,9 +17,11 @@
 //!
 //! The kernel is compiled four times: for the baseline target, with AVX2,
 //! with AVX-512 (F, BW, DQ) and with AVX-512 and VBMI, chosen at run time.
-//! The portable loop (also the AVX2 one, auto-vectorised) is
-//! correspondence-outer: slab rows front to back into a 16-bit grid in L1.
-//! The AVX-512 copies have hand-written loops for the presets. For N = 128,
+//! The portable loop is correspondence-outer: slab rows front to back into
+//! a 16-bit grid in L1. The AVX2 copy has hand-written loops of the same
+//! order for the presets ([`avx2`]: widening loads, and a byte blend for
+//! the piece of a rotated row that wraps). The AVX-512 copies have
+//! hand-written loops for the presets. For N = 128,
 //! Φ-outer with four grid rows in registers, read from one base per
 //! correspondence (the slabs repeat their first rows after their last, see
 //! `LutTable`) and widened without shuffles; each row is rotated by `D`
@@ -58,6 +60,8 @@ use dataset::RelativePose;
 
 use crate::{BinnedCorrespondence, LutError, LutTable, PoseBin};
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 
@@ -303,7 +307,7 @@ fn rotation_avx2(
     scratch: &mut LutScratch,
     scale: f64,
 ) -> Vec<f64> {
-    vote_generic(slabs, corr, scratch);
+    vote_avx2(slabs, corr, scratch);
     summarise_rotation(slabs.n, &scratch.levels, scale)
 }
 
@@ -329,7 +333,7 @@ fn score_avx2(
     scratch: &mut LutScratch,
     scale: f64,
 ) -> Summary {
-    vote_generic(slabs, corr, scratch);
+    vote_avx2(slabs, corr, scratch);
     summarise_using(
         slabs.n,
         &scratch.levels,
@@ -339,6 +343,16 @@ fn score_avx2(
             fill_terms_avx2(exp, values, terms, shift)
         },
     )
+}
+
+/// [`vote_blocks`] with the AVX2 inner loops ([`avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn vote_avx2(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &mut LutScratch) {
+    // The closure inherits this function's AVX2.
+    vote_blocks(slabs.n, corr, scratch, |block, acc, _| {
+        avx2::add_block(slabs.n, slabs, block, acc)
+    });
 }
 
 /// [`LevelExp::fill_terms`] with AVX2 gathers from the tables (which the
