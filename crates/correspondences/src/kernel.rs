@@ -9,8 +9,8 @@
 //! with exact distances, so the final result equals the naive reference.
 //! Three sources of distances share the tiles and updates below
 //! ([`pass_core`] over a [`Tiles`]): the split-bf16 pass on AMX-BF16 tiles
-//! (`vnni::split`, the default where the process can use them), the
-//! quantised passes of [`vnni`] (int16 codes, the default elsewhere, or
+//! (`quantised::split_bf16`, the default where the process can use them), the
+//! quantised passes of [`quantised`] (int16 codes, the default elsewhere, or
 //! int8 codes, on AVX-512 VNNI, on AVX-VNNI where AVX-512 is missing, int8
 //! on AMX tiles where the process can use them; bounds from the
 //! quantisation errors) where the CPU has them, and the f32 kernel
@@ -41,7 +41,7 @@
 #![allow(clippy::needless_range_loop)]
 
 #[cfg(target_arch = "x86_64")]
-mod vnni;
+mod quantised;
 
 use crate::FirstPass;
 
@@ -290,7 +290,7 @@ pub(crate) struct Approx<'p> {
     /// The quantised packings, to recompute one row's or column's values
     /// (see [`Approx::row_candidates`]).
     #[cfg(target_arch = "x86_64")]
-    scan: Option<vnni::RowScan<'p>>,
+    scan: Option<quantised::RowScan<'p>>,
     #[cfg(not(target_arch = "x86_64"))]
     scan: std::marker::PhantomData<&'p ()>,
 }
@@ -337,12 +337,12 @@ pub(crate) type Approximate = fn(&[f32], &[f32], usize) -> Approx<'static>;
 
 /// The quantised codes of a first pass, `None` for f32.
 #[cfg(target_arch = "x86_64")]
-fn codes(first_pass: FirstPass) -> Option<vnni::Codes> {
+fn codes(first_pass: FirstPass) -> Option<quantised::Codes> {
     match first_pass {
         FirstPass::F32 => None,
-        FirstPass::Int8 => Some(vnni::Codes::I8),
+        FirstPass::Int8 => Some(quantised::Codes::I8),
         // int16 is where the split pass does not run.
-        FirstPass::Int16 | FirstPass::Bf16 => Some(vnni::Codes::I16),
+        FirstPass::Int16 | FirstPass::Bf16 => Some(quantised::Codes::I16),
     }
 }
 
@@ -350,7 +350,9 @@ fn codes(first_pass: FirstPass) -> Option<vnni::Codes> {
 /// here.
 #[cfg(target_arch = "x86_64")]
 fn takes_split(first_pass: FirstPass, dim: usize) -> bool {
-    first_pass == FirstPass::Bf16 && dim <= vnni::split::MAX_DIM && vnni::split::usable()
+    first_pass == FirstPass::Bf16
+        && dim <= quantised::split_bf16::MAX_DIM
+        && quantised::split_bf16::usable()
 }
 
 /// The approximate pass `first_pass` takes on this CPU for rows of `dim`
@@ -363,15 +365,17 @@ pub fn first_pass_in_use(first_pass: FirstPass, dim: usize) -> &'static str {
             return "AMX-BF16, split bf16";
         }
         if let Some(codes) = codes(first_pass)
-            && dim <= vnni::MAX_DIM
-            && let Some(engine) = vnni::Engine::best()
+            && dim <= quantised::MAX_DIM
+            && let Some(engine) = quantised::Engine::best()
         {
             return match (engine, codes) {
-                (vnni::Engine::Amx, vnni::Codes::I8) => "AMX, int8",
-                (vnni::Engine::Vnni, vnni::Codes::I8) => "AVX-512 VNNI, int8",
-                (vnni::Engine::Amx | vnni::Engine::Vnni, vnni::Codes::I16) => "AVX-512 VNNI, int16",
-                (vnni::Engine::AvxVnni, vnni::Codes::I8) => "AVX-VNNI, int8",
-                (vnni::Engine::AvxVnni, vnni::Codes::I16) => "AVX-VNNI, int16",
+                (quantised::Engine::Amx, quantised::Codes::I8) => "AMX, int8",
+                (quantised::Engine::Vnni, quantised::Codes::I8) => "AVX-512 VNNI, int8",
+                (quantised::Engine::Amx | quantised::Engine::Vnni, quantised::Codes::I16) => {
+                    "AVX-512 VNNI, int16"
+                }
+                (quantised::Engine::AvxVnni, quantised::Codes::I8) => "AVX-VNNI, int8",
+                (quantised::Engine::AvxVnni, quantised::Codes::I16) => "AVX-VNNI, int16",
             };
         }
         if std::arch::is_x86_feature_detected!("avx512f") {
@@ -387,7 +391,7 @@ pub fn first_pass_in_use(first_pass: FirstPass, dim: usize) -> &'static str {
 }
 
 /// The approximate pass for this CPU: the quantised one `first_pass` names
-/// where it applies (see [`vnni`]); else, and for `F32`, the best f32
+/// where it applies (see [`quantised`]); else, and for `F32`, the best f32
 /// kernel.
 pub(crate) fn approximate(
     a: &[f32],
@@ -397,13 +401,13 @@ pub(crate) fn approximate(
 ) -> Approx<'static> {
     #[cfg(target_arch = "x86_64")]
     if takes_split(first_pass, dim)
-        && let Some(approx) = vnni::split::approximate_rows(a, b, dim)
+        && let Some(approx) = quantised::split_bf16::approximate_rows(a, b, dim)
     {
         return approx;
     }
     #[cfg(target_arch = "x86_64")]
     if let Some(codes) = codes(first_pass)
-        && let Some(approx) = vnni::approximate(a, b, dim, codes)
+        && let Some(approx) = quantised::approximate(a, b, dim, codes)
     {
         return approx;
     }
@@ -418,9 +422,9 @@ pub(crate) fn approximate(
 pub(crate) struct PreparedSet {
     /// The split-bf16 layouts, for `FirstPass::Bf16` where it runs.
     #[cfg(target_arch = "x86_64")]
-    split: Option<vnni::split::Split>,
+    split: Option<quantised::split_bf16::Split>,
     #[cfg(target_arch = "x86_64")]
-    quantised: Option<vnni::Prepared>,
+    quantised: Option<quantised::Prepared>,
     /// The rows' squared norms (for the set as `a`) and panels (as `b`).
     f32: Option<(Vec<f32>, PackedB)>,
 }
@@ -432,12 +436,12 @@ impl PreparedSet {
     pub(crate) fn new(data: &[f32], dim: usize, first_pass: FirstPass) -> Self {
         #[cfg(target_arch = "x86_64")]
         let split = (takes_split(first_pass, dim) && !data.is_empty())
-            .then(|| vnni::split::Split::new(data, dim, true))
-            .filter(vnni::split::Split::in_range);
+            .then(|| quantised::split_bf16::Split::new(data, dim, true))
+            .filter(quantised::split_bf16::Split::in_range);
         #[cfg(target_arch = "x86_64")]
         let quantised = codes(first_pass)
             .filter(|_| split.is_none())
-            .and_then(|c| vnni::Prepared::new(data, dim, c));
+            .and_then(|c| quantised::Prepared::new(data, dim, c));
         #[cfg(target_arch = "x86_64")]
         let needs_f32 = split.is_none() && quantised.is_none();
         #[cfg(not(target_arch = "x86_64"))]
@@ -474,13 +478,13 @@ pub(crate) fn approximate_prepared<'p>(
 ) -> Approx<'p> {
     #[cfg(target_arch = "x86_64")]
     if let (Some(x), Some(y)) = (&pa.split, &pb.split)
-        && let Some(approx) = vnni::split::approximate(x, y, dim)
+        && let Some(approx) = quantised::split_bf16::approximate(x, y, dim)
     {
         return approx;
     }
     #[cfg(target_arch = "x86_64")]
     if let (Some(x), Some(y)) = (&pa.quantised, &pb.quantised)
-        && let Some(approx) = vnni::approximate_prepared(x, y, dim)
+        && let Some(approx) = quantised::approximate_prepared(x, y, dim)
     {
         return approx;
     }
@@ -1413,7 +1417,7 @@ fn col_update_avx512(l: &mut ColLanes, d: &[f32; NB], i: u32) {
 }
 
 /// A source of tiles of approximate squared distances for [`pass_core`]:
-/// the f32 kernel ([`F32Tiles`]) or the quantised ones (`vnni::QuantTiles`).
+/// the f32 kernel ([`F32Tiles`]) or the quantised ones (`quantised::QuantTiles`).
 trait Tiles {
     /// Rows of `a`.
     fn rows(&self) -> usize;
@@ -1627,37 +1631,49 @@ pub(crate) fn approximations() -> Vec<(&'static str, Approximate)> {
                 })
             }));
         }
-        if vnni::Engine::Vnni.usable() {
+        if quantised::Engine::Vnni.usable() {
             out.push(("vnni", |a, b, d| {
-                vnni::approximate_with(a, b, d, vnni::Codes::I8, vnni::Engine::Vnni)
+                quantised::approximate_with(a, b, d, quantised::Codes::I8, quantised::Engine::Vnni)
                     .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
             out.push(("vnni-int16", |a, b, d| {
-                vnni::approximate_with(a, b, d, vnni::Codes::I16, vnni::Engine::Vnni)
+                quantised::approximate_with(a, b, d, quantised::Codes::I16, quantised::Engine::Vnni)
                     .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
         }
-        if vnni::Engine::AvxVnni.usable() {
+        if quantised::Engine::AvxVnni.usable() {
             out.push(("avx-vnni", |a, b, d| {
-                vnni::approximate_with(a, b, d, vnni::Codes::I8, vnni::Engine::AvxVnni)
-                    .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
+                quantised::approximate_with(
+                    a,
+                    b,
+                    d,
+                    quantised::Codes::I8,
+                    quantised::Engine::AvxVnni,
+                )
+                .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
             out.push(("avx-vnni-int16", |a, b, d| {
-                vnni::approximate_with(a, b, d, vnni::Codes::I16, vnni::Engine::AvxVnni)
-                    .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
+                quantised::approximate_with(
+                    a,
+                    b,
+                    d,
+                    quantised::Codes::I16,
+                    quantised::Engine::AvxVnni,
+                )
+                .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
         }
-        if vnni::Engine::Amx.usable() {
+        if quantised::Engine::Amx.usable() {
             out.push(("amx", |a, b, d| {
-                vnni::approximate_with(a, b, d, vnni::Codes::I8, vnni::Engine::Amx)
+                quantised::approximate_with(a, b, d, quantised::Codes::I8, quantised::Engine::Amx)
                     .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
         }
-        if vnni::split::usable() {
+        if quantised::split_bf16::usable() {
             out.push(("amx-bf16", |a, b, d| {
                 Some(())
-                    .filter(|_| d <= vnni::split::MAX_DIM)
-                    .and_then(|_| vnni::split::approximate_rows(a, b, d))
+                    .filter(|_| d <= quantised::split_bf16::MAX_DIM)
+                    .and_then(|_| quantised::split_bf16::approximate_rows(a, b, d))
                     .unwrap_or_else(|| approximate_f32(a, b, d, approx_pass))
             }));
         }

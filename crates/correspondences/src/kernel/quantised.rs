@@ -70,14 +70,14 @@
 //! Intel AMX ([`amx`]), the same int8 integers come from tile
 //! multiplications instead; row scans stay on AVX-512 VNNI. Packings can be
 //! made once per set ([`Prepared`]) for matching one image against many;
-//! they are the same on every engine. The split-bf16 pass ([`split`]) is
+//! they are the same on every engine. The split-bf16 pass ([`split_bf16`]) is
 //! not quantised but shares the AMX set-up ([`amx::usable`], the tile
 //! configuration) and lives here for that.
 
 use std::borrow::Cow;
 
 mod amx;
-pub(crate) mod split;
+pub(crate) mod split_bf16;
 
 use super::{
     Approx, Avx2, Avx512, ColTops, EMPTY_ROW, NB, RowTop, TC, TR, TileBuf, Tiles, error_bound_sq,
