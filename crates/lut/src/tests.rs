@@ -1297,3 +1297,32 @@ kernel_is_tested!(
     ),
     "the CPU has no AVX-512 VBMI"
 );
+
+/// The AVX2 lookups of the summary's terms give `LevelExp::term`'s bits, at
+/// every scale (so every digit count), for differences up to past the
+/// flush to zero and beyond, and for lengths with and without a tail.
+#[cfg(target_arch = "x86_64")]
+#[test]
+#[cfg_attr(not(cpu_has = "avx2"), ignore = "the CPU has no AVX2")]
+fn avx2_terms_are_level_exp_terms_bit_for_bit() {
+    use crate::vote::{LevelExp, fill_terms_avx2};
+    assert!(std::arch::is_x86_feature_detected!("avx2"));
+    for s in -16..=14 {
+        let exp = LevelExp::new(f64::from(s).exp2());
+        let shift = -3;
+        let limit = (31i32 << s.max(0)) + 40;
+        let values: Vec<i32> = (0..limit)
+            .map(|d| shift - d)
+            .chain([shift + 1, shift + 200, 0, -255 * 65_536, -(1 << 24)])
+            .collect();
+        for len in [values.len(), values.len() - 3] {
+            let mut got = vec![0f32; len];
+            // SAFETY: AVX2 was detected above.
+            unsafe { fill_terms_avx2(exp, &values[..len], &mut got, shift) };
+            for (&v, &got) in values.iter().zip(&got) {
+                let want = exp.term(v, shift);
+                assert_eq!(got.to_bits(), want.to_bits(), "scale 2^{s}, level {v}");
+            }
+        }
+    }
+}

@@ -355,17 +355,18 @@ fn vote_avx2(slabs: &Slabs<'_>, corr: &[BinnedCorrespondence], scratch: &mut Lut
     });
 }
 
-/// [`LevelExp::fill_terms`] with AVX2 gathers from the tables (which the
-/// compiler does not emit by itself), 8 lanes at a time, then the tail;
-/// the same indices and products, so the same bits.
+/// [`LevelExp::fill_terms`] with AVX2 lookups in the tables held in
+/// registers (which the compiler does not emit by itself), 8 lanes at a
+/// time, then the tail; the same indices and products, so the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn fill_terms_avx2(exp: LevelExp, values: &[i32], terms: &mut [f32], shift: i32) {
+pub(crate) fn fill_terms_avx2(exp: LevelExp, values: &[i32], terms: &mut [f32], shift: i32) {
     use exp_tables::{HI, L5, L10, L15};
     use std::arch::x86_64::{
-        __m256i, _mm256_and_si256, _mm256_i32gather_ps, _mm256_loadu_si256, _mm256_min_epu32,
-        _mm256_mul_ps, _mm256_set1_epi32, _mm256_sllv_epi32, _mm256_srlv_epi32, _mm256_storeu_ps,
-        _mm256_sub_epi32,
+        __m256, __m256i, _mm256_and_si256, _mm256_blendv_ps, _mm256_castsi256_ps, _mm256_loadu_ps,
+        _mm256_loadu_si256, _mm256_min_epu32, _mm256_mul_ps, _mm256_permutevar8x32_ps,
+        _mm256_set1_epi32, _mm256_slli_epi32, _mm256_sllv_epi32, _mm256_srlv_epi32,
+        _mm256_storeu_ps, _mm256_sub_epi32,
     };
     let (zero_from, bits) = exp.parts();
     let digits = exp.digits();
@@ -375,9 +376,36 @@ fn fill_terms_avx2(exp: LevelExp, values: &[i32], terms: &mut [f32], shift: i32)
     let zero_from = _mm256_set1_epi32(zero_from as i32);
     let bits = _mm256_set1_epi32(bits as i32);
     let mask = _mm256_set1_epi32(31);
-    let look = |table: &[f32; 32], index: __m256i| {
-        // SAFETY: every index is masked or clamped to 0..32, inside `table`.
-        unsafe { _mm256_i32gather_ps::<4>(table.as_ptr(), index) }
+    // A table of 32 as four registers of 8: each lookup is four in-register
+    // permutes and a choice by the index's bits 3 and 4 (a gather is much
+    // slower on some CPUs, AMD's among them).
+    let registers = |table: &[f32; 32]| -> [__m256; 4] {
+        // SAFETY: `table` holds 32 readable f32; unaligned loads.
+        std::array::from_fn(|q| unsafe { _mm256_loadu_ps(table[8 * q..].as_ptr()) })
+    };
+    let tables = [
+        registers(&HI),
+        registers(&L5),
+        registers(&L10),
+        registers(&L15),
+    ];
+    let look = |table: usize, index: __m256i| {
+        let t = &tables[table];
+        // Every index is masked or clamped to 0..32; the permutes read its
+        // low three bits, the blends its bits 3 and 4 (moved to the sign).
+        let bit3 = _mm256_castsi256_ps(_mm256_slli_epi32::<28>(index));
+        let bit4 = _mm256_castsi256_ps(_mm256_slli_epi32::<27>(index));
+        let low = _mm256_blendv_ps(
+            _mm256_permutevar8x32_ps(t[0], index),
+            _mm256_permutevar8x32_ps(t[1], index),
+            bit3,
+        );
+        let high = _mm256_blendv_ps(
+            _mm256_permutevar8x32_ps(t[2], index),
+            _mm256_permutevar8x32_ps(t[3], index),
+            bit3,
+        );
+        _mm256_blendv_ps(low, high, bit4)
     };
     let chunks = values.len() / 8;
     for (v8, t8) in values.chunks_exact(8).zip(terms.chunks_exact_mut(8)) {
@@ -391,11 +419,11 @@ fn fill_terms_avx2(exp: LevelExp, values: &[i32], terms: &mut [f32], shift: i32)
             _mm256_srlv_epi32(x, _mm256_set1_epi32(fraction_bits as i32)),
             mask,
         );
-        let p = _mm256_mul_ps(look(&HI, h), look(&L5, digit(fraction_bits - 5)));
+        let p = _mm256_mul_ps(look(0, h), look(1, digit(fraction_bits - 5)));
         let p = match digits {
             2 => p,
-            3 => _mm256_mul_ps(p, look(&L10, digit(0))),
-            _ => _mm256_mul_ps(_mm256_mul_ps(p, look(&L10, digit(5))), look(&L15, digit(0))),
+            3 => _mm256_mul_ps(p, look(2, digit(0))),
+            _ => _mm256_mul_ps(_mm256_mul_ps(p, look(2, digit(5))), look(3, digit(0))),
         };
         // SAFETY: `t8` holds 8 writable f32; unaligned store.
         unsafe { _mm256_storeu_ps(t8.as_mut_ptr(), p) }
@@ -848,7 +876,7 @@ impl LevelExp {
 
     /// `terms[i] = term(values[i], shift)`, with the digit count fixed
     /// outside the loop (no branch per term; the lookups stay scalar, the
-    /// AVX2 kernel uses [`fill_terms_avx2`]'s gathers instead).
+    /// AVX2 kernel uses [`fill_terms_avx2`]'s lookups in registers instead).
     #[inline(always)]
     pub(crate) fn fill_terms(self, values: &[i32], terms: &mut [f32], shift: i32) {
         fn fill<const DIGITS: u32>(exp: LevelExp, values: &[i32], terms: &mut [f32], shift: i32) {
