@@ -7,7 +7,7 @@
 //! without it the test is ignored, not passed:
 //!
 //! ```sh
-//! cargo test --release -p eval --test browser -- --ignored
+//! cargo test --release --workspace --test browser -- --ignored
 //! ```
 
 use std::io::{BufRead, BufReader, Write};
