@@ -1298,6 +1298,23 @@ kernel_is_tested!(
     "the CPU has no AVX-512 VBMI"
 );
 
+/// The cases of the terms' bit-for-bit tests: for every scale 2^s of
+/// s = −16..=14 (so every digit count of `LevelExp`), the levels below a
+/// shift of −3 by every difference up to past the flush to zero, then
+/// large ones and values above the shift (the skipped maximum).
+pub(crate) fn term_cases() -> impl Iterator<Item = (i32, crate::vote::LevelExp, i32, Vec<i32>)> {
+    (-16..=14).map(|s| {
+        let exp = crate::vote::LevelExp::new(f64::from(s).exp2());
+        let shift = -3;
+        let limit = (31i32 << s.max(0)) + 40;
+        let values: Vec<i32> = (0..limit)
+            .map(|d| shift - d)
+            .chain([shift + 1, shift + 200, 0, -255 * 65_536, -(1 << 24)])
+            .collect();
+        (s, exp, shift, values)
+    })
+}
+
 /// The AVX2 lookups of the summary's terms give `LevelExp::term`'s bits, at
 /// every scale (so every digit count), for differences up to past the
 /// flush to zero and beyond, and for lengths with and without a tail.
@@ -1305,16 +1322,9 @@ kernel_is_tested!(
 #[test]
 #[cfg_attr(not(cpu_has = "avx2"), ignore = "the CPU has no AVX2")]
 fn avx2_terms_are_level_exp_terms_bit_for_bit() {
-    use crate::vote::{LevelExp, fill_terms_avx2};
+    use crate::vote::fill_terms_avx2;
     assert!(std::arch::is_x86_feature_detected!("avx2"));
-    for s in -16..=14 {
-        let exp = LevelExp::new(f64::from(s).exp2());
-        let shift = -3;
-        let limit = (31i32 << s.max(0)) + 40;
-        let values: Vec<i32> = (0..limit)
-            .map(|d| shift - d)
-            .chain([shift + 1, shift + 200, 0, -255 * 65_536, -(1 << 24)])
-            .collect();
+    for (s, exp, shift, values) in term_cases() {
         for len in [values.len(), values.len() - 3] {
             let mut got = vec![0f32; len];
             // SAFETY: AVX2 was detected above.

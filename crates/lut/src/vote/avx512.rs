@@ -1194,16 +1194,7 @@ mod tests {
     )]
     fn terms16_is_level_exp_term_bit_for_bit() {
         assert!(detected(), "the CPU was built for AVX-512 but lacks it");
-        for s in -16..=14 {
-            let exp = LevelExp::new(f64::from(s).exp2());
-            let shift = -3;
-            // Every difference up to past the flush, then large ones and
-            // values above the shift (the skipped maximum).
-            let limit = (31i32 << s.max(0)) + 40;
-            let values: Vec<i32> = (0..limit)
-                .map(|d| shift - d)
-                .chain([shift + 1, shift + 200, 0, -255 * 65_536, -(1 << 24)])
-                .collect();
+        for (s, exp, shift, values) in crate::tests::term_cases() {
             for chunk in values.chunks(16) {
                 let mut v = [shift; 16];
                 v[..chunk.len()].copy_from_slice(chunk);
