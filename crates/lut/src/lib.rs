@@ -101,7 +101,5 @@ pub use same_place::{
 };
 pub use table::{FORMAT_VERSION, LutHeader, LutTable, MAGIC, TableOccupancy, TrainingSetHash};
 pub use train::LutTrainer;
-pub use vote::{
-    LutRotationScore, LutScore, LutScratch, MAX_CORRESPONDENCES, VoteKernel, vote_kernel_in_use,
-};
+pub use vote::{LutRotationScore, LutScore, LutScratch, MAX_CORRESPONDENCES, VoteKernel};
 pub use window::LutWindowScore;

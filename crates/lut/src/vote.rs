@@ -1213,18 +1213,18 @@ impl LutScratch {
     }
 }
 
-/// The kernel the LUT votes run with on this CPU (what the report's
-/// `timings.json` records, so that the time per pair can be attributed).
-pub fn vote_kernel_in_use() -> &'static str {
-    Kernel::detect().name()
-}
-
 /// One compiled copy of the vote kernel, for benchmarks that compare them
 /// ([`LutTable::score_into_with`]); every copy gives the same bits.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct VoteKernel(Kernel);
 
 impl VoteKernel {
+    /// The copy the votes run with on this CPU (what the report's
+    /// `timings.json` records, so that the time per pair can be attributed).
+    pub fn in_use() -> Self {
+        Self(Kernel::detect())
+    }
+
     /// Every copy this CPU runs, the portable one first.
     pub fn available() -> Vec<Self> {
         Kernel::all_available().into_iter().map(Self).collect()

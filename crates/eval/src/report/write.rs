@@ -670,7 +670,7 @@ fn machine(config: &crate::config::EvalConfig, features: &ImageFeatures) -> serd
         "cpu_features": cpu_features(),
         "kernels": {
             "matching first pass": correspondences::first_pass_in_use(config.matching.first_pass, dim),
-            "LUT votes": lut::vote_kernel_in_use(),
+            "LUT votes": lut::VoteKernel::in_use().name(),
         },
     })
 }
